@@ -1,0 +1,1 @@
+"""Alembic migrations (run by `encore serve` and `encore migrate`)."""

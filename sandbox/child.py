@@ -1,0 +1,123 @@
+"""The program's process: it applies its limits, then runs the policy's `run(api)`.
+
+Every `api` method is a request over the channel; the worker owns the world and answers. The process
+holds no simulator, no database handle and no benchmark path, only the two ends of the channel.
+"""
+
+from __future__ import annotations
+
+import builtins
+import inspect
+import linecache
+import os
+import sys
+import threading
+import traceback
+
+import numpy as np
+
+from sandbox import limits, protocol
+from sandbox.api_spec import CALLS, REQUIRED
+
+PROGRAM_FILENAME = "policy.py"
+
+
+class ApiError(Exception):
+    """The worker refused or could not serve a call (bad arguments, an unknown camera...)."""
+
+
+class Channel:
+    def __init__(self, down_fd: int, up_fd: int):
+        self._down, self._up = down_fd, up_fd
+        self._lock = threading.Lock()
+
+    def call(self, name: str, args: list):
+        with self._lock:
+            protocol.send(self._up, {"op": "call", "name": name, "args": args})
+            reply = protocol.recv(self._down, max_bytes=protocol.MAX_REPLY_BYTES, arrays=True)
+        if "error" in reply:
+            raise ApiError(reply["error"])
+        return reply.get("ok")
+
+    def exit(self, status: str, error: str | None) -> None:
+        protocol.send(self._up, {"op": "exit", "status": status, "error": error})
+
+
+def _plain(value):
+    """Arguments go out as plain lists and floats; the worker accepts nothing else."""
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+class Api:
+    """The perception-and-action API handed to `run(api)`."""
+
+    def __init__(self, channel: Channel):
+        self._channel = channel
+
+    def log(self, *parts) -> None:
+        """Record a line in the episode trace."""
+        self._channel.call("log", [" ".join(str(p) for p in parts)])
+
+
+def _api_method(call):
+    parameters = [inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    for p in call.params:
+        default = inspect.Parameter.empty if p.default is REQUIRED else p.default
+        parameters.append(inspect.Parameter(p.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=default))
+    signature = inspect.Signature(parameters)
+
+    def method(self, *args, **kwargs):
+        bound = signature.bind(self, *args, **kwargs)
+        bound.apply_defaults()
+        values = list(bound.arguments.values())[1:]
+        return self._channel.call(call.name, [_plain(v) for v in values])
+
+    method.__name__ = call.name
+    method.__doc__ = call.doc
+    method.__signature__ = signature
+    return method
+
+
+for _call in CALLS.values():
+    if not hasattr(Api, _call.name):
+        setattr(Api, _call.name, _api_method(_call))
+
+
+def run_program(source: str, api: Api) -> tuple[str, str | None]:
+    """Returns (status, traceback): status is returned | raised."""
+    linecache.cache[PROGRAM_FILENAME] = (len(source), None, source.splitlines(True), PROGRAM_FILENAME)
+    namespace = {"__name__": "__policy__", "__builtins__": builtins}
+    try:
+        exec(compile(source, PROGRAM_FILENAME, "exec"), namespace)
+        namespace["run"](api)
+    except SystemExit:
+        return "returned", None
+    except BaseException as exc:  # the program's own failure, reported as its traceback
+        return "raised", program_traceback(exc)
+    return "returned", None
+
+
+def program_traceback(exc: BaseException) -> str:
+    """The traceback restricted to the program's own frames."""
+    tb = traceback.TracebackException.from_exception(exc)
+    frames = [f for f in tb.stack if f.filename == PROGRAM_FILENAME]
+    tb.stack = traceback.StackSummary.from_list(frames)
+    return "".join(tb.format())
+
+
+def main(down_fd: int, up_fd: int) -> None:
+    start = protocol.recv(down_fd, max_bytes=protocol.MAX_REPLY_BYTES, arrays=False)
+    limits.apply(start.get("limits", {}))
+    sys.stdout.reconfigure(line_buffering=True)
+    channel = Channel(down_fd, up_fd)
+    status, error = run_program(start["source"], Api(channel))
+    sys.stdout.flush()
+    sys.stderr.flush()
+    channel.exit(status, error)
+    os._exit(0)

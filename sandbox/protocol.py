@@ -1,0 +1,116 @@
+"""Length-prefixed msgpack frames between the worker (trusted) and a program's process (untrusted).
+
+Frame: 4-byte big-endian length, then a msgpack map. Arrays travel as an extension type, but only
+towards the child: whatever the child sends is decoded with extensions refused, then validated.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import struct
+import time
+
+import msgpack
+import numpy as np
+
+HEADER = struct.Struct(">I")
+MAX_REQUEST_BYTES = 1 << 20  # child -> worker
+MAX_REPLY_BYTES = 64 << 20  # worker -> child (frames)
+ARRAY_EXT = 1
+ARRAY_DTYPES = frozenset({"|u1", "<f4", "<f8", "<i4", "<i8", "|b1"})
+
+
+class ProtocolError(Exception):
+    """The peer broke the protocol. `kind`: closed, oversize, malformed, timeout."""
+
+    def __init__(self, kind: str, detail: str = ""):
+        super().__init__(f"{kind}: {detail}" if detail else kind)
+        self.kind = kind
+        self.detail = detail
+
+
+def _encode_default(obj):
+    if isinstance(obj, np.ndarray):
+        array = np.ascontiguousarray(obj)
+        if array.dtype.str not in ARRAY_DTYPES:
+            array = array.astype(np.float64)
+        meta = msgpack.packb([array.dtype.str, list(array.shape), array.tobytes()])
+        return msgpack.ExtType(ARRAY_EXT, meta)
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, tuple):
+        return list(obj)
+    raise TypeError(f"cannot send a {type(obj).__name__}")
+
+
+def _decode_array(code: int, data: bytes):
+    if code != ARRAY_EXT:
+        raise ProtocolError("malformed", f"unknown extension type {code}")
+    dtype, shape, raw = msgpack.unpackb(data)
+    if dtype not in ARRAY_DTYPES:
+        raise ProtocolError("malformed", f"array dtype {dtype!r} not allowed")
+    return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape)
+
+
+def _refuse_extension(code: int, _data: bytes):
+    raise ProtocolError("malformed", f"extension type {code} not accepted from the program")
+
+
+def pack(message: dict) -> bytes:
+    body = msgpack.packb(message, default=_encode_default, use_bin_type=True)
+    return HEADER.pack(len(body)) + body
+
+
+def unpack(body: bytes, *, arrays: bool) -> dict:
+    try:
+        message = msgpack.unpackb(
+            body,
+            raw=False,
+            strict_map_key=True,
+            ext_hook=_decode_array if arrays else _refuse_extension,
+        )
+    except ProtocolError:
+        raise
+    except Exception as exc:  # msgpack raises several unrelated types on garbage
+        raise ProtocolError("malformed", f"undecodable frame ({type(exc).__name__})") from None
+    if not isinstance(message, dict):
+        raise ProtocolError("malformed", "a frame must hold a map")
+    return message
+
+
+def send(fd: int, message: dict, *, deadline: float | None = None) -> None:
+    """Write one frame; with a deadline, a peer that stops reading cannot block the sender forever."""
+    data = memoryview(pack(message))
+    while data:
+        if deadline is not None:
+            timeout = deadline - time.monotonic()
+            if timeout <= 0 or not select.select([], [fd], [], timeout)[1]:
+                raise ProtocolError("timeout", "the peer stopped reading")
+        try:
+            written = os.write(fd, data[: 1 << 16])
+        except BrokenPipeError:
+            raise ProtocolError("closed", "the peer closed the channel") from None
+        data = data[written:]
+
+
+def recv(fd: int, *, max_bytes: int, arrays: bool, deadline: float | None = None) -> dict:
+    (length,) = HEADER.unpack(_read_exactly(fd, HEADER.size, deadline))
+    if length > max_bytes:
+        raise ProtocolError("oversize", f"frame of {length} bytes exceeds {max_bytes}")
+    return unpack(_read_exactly(fd, length, deadline), arrays=arrays)
+
+
+def _read_exactly(fd: int, size: int, deadline: float | None) -> bytes:
+    chunks, remaining = [], size
+    while remaining:
+        if deadline is not None:
+            timeout = deadline - time.monotonic()
+            if timeout <= 0 or not select.select([fd], [], [], timeout)[0]:
+                raise ProtocolError("timeout", "no frame before the deadline")
+        chunk = os.read(fd, min(remaining, 1 << 20))
+        if not chunk:
+            raise ProtocolError("closed", "the peer closed the channel")
+        chunks.append(chunk)
+        remaining -= len(chunk)
+    return b"".join(chunks)

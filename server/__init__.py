@@ -1,0 +1,1 @@
+"""Encore's service: HTTP API, database, catalog, CLI."""

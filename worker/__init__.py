@@ -1,0 +1,1 @@
+"""Workers: claim an episode, build the world, serve the API to one program, judge, record."""

@@ -1,0 +1,22 @@
+"""Simulator backends. Each serves the same API with the same names, units and frames."""
+
+from __future__ import annotations
+
+import os
+
+# Headless rendering on the CPU; must be chosen before mujoco is first imported.
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
+
+from worker.backends.base import Backend, EpisodeEnded
+
+
+def make_backend(backend: str, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict) -> Backend:
+    if backend == "metaworld":
+        from worker.backends.metaworld import MetaWorldBackend
+
+        return MetaWorldBackend(env_name, seed, horizon=horizon, cameras=cameras, scene=scene)
+    raise ValueError(f"unknown backend {backend!r}")
+
+
+__all__ = ["Backend", "EpisodeEnded", "make_backend"]

@@ -1,0 +1,60 @@
+"""RGB-D capture from MuJoCo cameras with intrinsics and extrinsics, headless and fast."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+# MuJoCo cameras look down -z with y up; the API reports OpenCV axes (x right, y down, z forward).
+MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+
+
+class CameraRig:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, base_body: str | None, size: int = 256):
+        model.vis.quality.offsamples = 0  # read when the GL context is made: no multisampling
+        self.model, self.data, self.size = model, data, size
+        self.base_body = base_body
+        self.renderer = mujoco.Renderer(model, size, size)
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+
+    def intrinsics(self, cam_id: int) -> np.ndarray:
+        f = 0.5 * self.size / math.tan(math.radians(self.model.cam_fovy[cam_id]) / 2)
+        c = (self.size - 1) / 2
+        return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
+
+    def base_from_world(self) -> np.ndarray:
+        if self.base_body is None:
+            return np.eye(4)
+        body = self.data.body(self.base_body)
+        world_base = np.eye(4)
+        world_base[:3, :3] = body.xmat.reshape(3, 3)
+        world_base[:3, 3] = body.xpos
+        return np.linalg.inv(world_base)
+
+    def extrinsics(self, cam_id: int) -> np.ndarray:
+        world_cam = np.eye(4)
+        world_cam[:3, :3] = self.data.cam_xmat[cam_id].reshape(3, 3) @ MUJOCO_TO_OPENCV
+        world_cam[:3, 3] = self.data.cam_xpos[cam_id]
+        return self.base_from_world() @ world_cam
+
+    def capture(self, cam: str) -> dict:
+        cam_id = self.model.camera(cam).id
+        self.renderer.update_scene(self.data, camera=cam_id)
+        rgb = self.renderer.render().copy()
+        self.renderer.enable_depth_rendering()
+        self.renderer.update_scene(self.data, camera=cam_id)
+        depth = self.renderer.render().astype(np.float32)
+        self.renderer.disable_depth_rendering()
+        return {
+            "cam": cam,
+            "rgb": rgb,
+            "depth": depth,
+            "K": self.intrinsics(cam_id),
+            "T_base_cam": self.extrinsics(cam_id),
+        }
+
+    def close(self) -> None:
+        self.renderer.close()

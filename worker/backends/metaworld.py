@@ -1,0 +1,137 @@
+"""Meta-World 3 (Sawyer, mocap-driven xyz with a fixed wrist), judged by its own `success` signal."""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+
+import gymnasium
+import mujoco
+import numpy as np
+from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
+
+from worker.backends.base import Backend
+from worker.backends.cameras import CameraRig
+
+CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
+
+MOVE_TOLERANCE_M = 0.003
+MOVE_MAX_STEPS = 150
+STALL_STEPS = 10  # a move ends early when the error has not shrunk by STALL_GAIN_M in this many steps
+STALL_GAIN_M = 0.0005
+GRIP_MAX_STEPS = 30
+# The weld that drags the hand after the mocap body sags a few mm under gravity; an integral term
+# learns that offset near the target (and keeps it across moves, since it barely changes).
+SAG_GAIN = 0.1
+SAG_WINDOW_M = 0.01
+ROTATION_TOLERANCE = 1e-2
+
+# The jaw: two slide joints driven by position actuators (kp 400) whose targets are +a and -a.
+JAW_OPEN_M = 0.0943  # pad-to-pad distance, measured on 3.1.1
+JAW_RIGHT_TRAVEL_M = 0.04
+JAW_LEFT_TRAVEL_M = 0.03
+ACTUATOR_KP = 400.0
+
+
+class MetaWorldBackend(Backend):
+    control_period = 0.0125  # 5 substeps of 2.5 ms
+
+    def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
+        if scene:
+            raise ValueError(f"Meta-World backend has no scene overrides yet: {sorted(scene)}")
+        key = f"{env_name}-goal-observable"
+        if key not in ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE:
+            raise ValueError(f"unknown Meta-World task {env_name!r}")
+        self.env = ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[key](seed=seed)  # one frozen layout per seed
+        self.env.reset()
+        super().__init__(horizon=min(horizon, self.env.max_path_length), cameras=cameras)
+        self.model, self.data = self.env.model, self.env.data
+        self._grip_command = -1.0
+        self._rig: CameraRig | None = None
+        self._sag = np.zeros(3)
+
+    # --- sensing -------------------------------------------------------------------------------
+    def capture(self, cam: str) -> dict:
+        self.check_camera(cam)
+        if self._rig is None:
+            self._rig = CameraRig(self.model, self.data, base_body="base")
+        return {**self._rig.capture(cam), "time": self.sim_time}
+
+    def eef(self) -> dict:
+        return {"pos": self.env.tcp_center.copy(), "quat": self.data.body("hand").xquat.copy()}
+
+    def tool_rotation(self) -> np.ndarray:
+        return self.data.body("hand").xmat.reshape(3, 3).copy()
+
+    def _jaw_width(self) -> float:
+        return float(np.linalg.norm(self.data.body("rightpad").xpos - self.data.body("leftpad").xpos))
+
+    def gripper(self) -> dict:
+        squeeze = float(self.data.actuator_force[0]) / ACTUATOR_KP
+        return {"width": self._jaw_width(), "effort": float(np.clip(squeeze, 0.0, 1.0))}
+
+    # --- acting --------------------------------------------------------------------------------
+    def move(self, xyz, R=None) -> float:
+        if R is not None and not np.allclose(np.asarray(R), self.tool_rotation(), atol=ROTATION_TOLERANCE):
+            raise ValueError("Meta-World's Sawyer wrist is fixed: pass R=None (or the current tool_rotation())")
+        target = np.asarray(xyz, dtype=float)
+        best, since_best = np.inf, 0
+        for _ in range(MOVE_MAX_STEPS):
+            error = float(np.linalg.norm(target - self.env.tcp_center))
+            if error < MOVE_TOLERANCE_M:
+                break
+            if error < best - STALL_GAIN_M:
+                best, since_best = error, 0
+            else:
+                since_best += 1
+                if since_best >= STALL_STEPS:
+                    break
+            if error < SAG_WINDOW_M:
+                self._sag = np.clip(self._sag + SAG_GAIN * (target - self.env.tcp_center), -SAG_WINDOW_M, SAG_WINDOW_M)
+            # The hand follows the mocap body; the tool point sits at the hand's current offset.
+            mocap_goal = target + self.data.body("hand").xpos - self.env.tcp_center + self._sag
+            delta = np.clip((mocap_goal - self.data.mocap_pos[0]) / self.env.action_scale, -1.0, 1.0)
+            self._advance(lambda: self._step(delta))
+        return float(np.linalg.norm(target - self.env.tcp_center))
+
+    def grip(self, w: float) -> float:
+        self._grip_command = _jaw_command(w)
+        previous = self._jaw_width()
+        settled = 0
+        for _ in range(GRIP_MAX_STEPS):
+            self._advance(lambda: self._step(np.zeros(3)))
+            width = self._jaw_width()
+            settled = settled + 1 if abs(width - previous) < 1e-4 else 0
+            previous = width
+            if settled >= 3:
+                break
+        return self._jaw_width()
+
+    def _step(self, delta: np.ndarray) -> bool:
+        action = np.append(delta, self._grip_command).astype(np.float32)
+        _obs, _reward, _terminated, _truncated, info = self.env.step(action)
+        return bool(info["success"])
+
+    def versions(self) -> dict:
+        return {
+            "mujoco": mujoco.__version__,
+            "metaworld": version("metaworld"),
+            "gymnasium": gymnasium.__version__,
+            "numpy": np.__version__,
+        }
+
+    def close(self) -> None:
+        if self._rig is not None:
+            self._rig.close()
+        self.env.close()
+
+
+def _jaw_command(width: float) -> float:
+    """Actuator target that opens the jaw to `width`; beyond either end, full force that way."""
+    closing = JAW_OPEN_M - width  # how far the two pads must travel together
+    if closing <= 0:
+        return -1.0
+    if closing <= 2 * JAW_LEFT_TRAVEL_M:
+        return closing / 2
+    if closing < JAW_LEFT_TRAVEL_M + JAW_RIGHT_TRAVEL_M:
+        return closing - JAW_LEFT_TRAVEL_M
+    return 1.0

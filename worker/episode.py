@@ -1,0 +1,135 @@
+"""Runs one episode: the world in this process, the program in its own, the API between them."""
+
+from __future__ import annotations
+
+import hashlib
+import signal
+import time
+from dataclasses import asdict, dataclass, field
+
+from sandbox import launcher, protocol
+from worker.backends import EpisodeEnded, make_backend
+from worker.session import ApiSession
+
+JAIL_PROFILE = "subprocess"  # fresh interpreter, own session, scrubbed env, rlimits (the full jail: issue 3)
+DEFAULT_WALL_SECONDS = 300.0
+START_GRACE_SECONDS = 20.0  # the interpreter's start and numpy's import are not the program's time
+MAX_ERROR_CHARS = 20_000
+
+
+class IntegrityError(Exception):
+    """The program's source does not match the hash recorded for its version."""
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    backend: str
+    env_name: str
+    seed: int
+    horizon: int
+    cameras: list[str]
+    source: str
+    sha256: str
+    budgets: dict = field(default_factory=dict)
+    scene: dict = field(default_factory=dict)
+
+
+@dataclass
+class EpisodeResult:
+    success: bool
+    exit_reason: str
+    steps: int
+    sim_time: float
+    wall_time: float
+    calls: dict
+    error: str | None
+    output: str
+    trace: list
+    environment: dict
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def run_episode(spec: EpisodeSpec) -> EpisodeResult:
+    if hashlib.sha256(spec.source.encode()).hexdigest() != spec.sha256:
+        raise IntegrityError("program source does not match its recorded sha256")
+    started = time.monotonic()
+    backend = make_backend(
+        spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras, scene=spec.scene
+    )
+    session = ApiSession(backend, spec.budgets)
+    wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
+    program = launcher.start()
+    try:
+        deadline = time.monotonic() + START_GRACE_SECONDS + wall_seconds
+        protocol.send(program.down_fd, {"op": "start", "source": spec.source, "limits": _limits(wall_seconds)},
+                      deadline=deadline)
+        exit_reason, error = _serve(program, session, deadline)
+    except protocol.ProtocolError:
+        exit_reason, error = "crashed", "the program's process did not start"
+    finally:
+        status = program.kill()
+        output = program.output.text()
+        environment = {"versions": backend.versions(), "jail": JAIL_PROFILE}
+        backend.close()
+    if exit_reason == "crashed":
+        exit_reason, error = _classify_death(status, error)
+    return EpisodeResult(
+        success=backend.succeeded,
+        exit_reason=exit_reason,
+        steps=backend.steps,
+        sim_time=round(backend.sim_time, 6),
+        wall_time=round(time.monotonic() - started, 4),
+        calls=session.counts(),
+        error=error[:MAX_ERROR_CHARS] if error else None,
+        output=output,
+        trace=session.trace,
+        environment=environment,
+    )
+
+
+def _limits(wall_seconds: float) -> dict:
+    return {"cpu_seconds": int(wall_seconds) + 10}
+
+
+def _serve(program: launcher.ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
+    """Answer the program's requests until it exits or the episode ends; returns (exit_reason, error)."""
+    while True:
+        try:
+            message = protocol.recv(program.up_fd, max_bytes=protocol.MAX_REQUEST_BYTES, arrays=False,
+                                    deadline=deadline)
+        except protocol.ProtocolError as exc:
+            return _channel_failure(exc)
+        op = message.get("op")
+        if op == "exit":
+            if message.get("status") == "raised":
+                return "raised", str(message.get("error") or "")
+            return "returned", None
+        if op != "call":
+            return "protocol_error", f"unexpected message op {str(op)[:40]!r}"
+        try:
+            reply = session.serve(message.get("name"), message.get("args"))
+        except EpisodeEnded as ended:
+            return ended.reason, None
+        try:
+            protocol.send(program.down_fd, reply, deadline=deadline)
+        except protocol.ProtocolError as exc:
+            return _channel_failure(exc)
+
+
+def _channel_failure(exc: protocol.ProtocolError) -> tuple[str, str | None]:
+    if exc.kind == "timeout":
+        return "wall_clock", "the episode's wall-clock limit was reached"
+    if exc.kind == "closed":
+        return "crashed", None
+    return "protocol_error", str(exc)
+
+
+def _classify_death(status: int | None, error: str | None) -> tuple[str, str]:
+    if status is not None and status < 0:
+        name = signal.Signals(-status).name
+        if name == "SIGXCPU":
+            return "cpu_limit", "the program used up its CPU-time limit"
+        return "crashed", error or f"the program's process was killed by {name}"
+    return "crashed", error or f"the program's process exited with status {status} without finishing"
