@@ -112,6 +112,7 @@ def program_traceback(exc: BaseException) -> str:
 
 
 def main(down_fd: int, up_fd: int) -> None:
+    protocol.send(up_fd, {"op": "hello"})  # the interpreter is up; the program's clock starts now
     start = protocol.recv(down_fd, max_bytes=protocol.MAX_REPLY_BYTES, arrays=False)
     limits.apply(start.get("limits", {}))
     sys.stdout.reconfigure(line_buffering=True)

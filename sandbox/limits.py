@@ -16,13 +16,14 @@ def apply(requested: dict) -> None:
     values = {**DEFAULTS, **requested}
     _set(resource.RLIMIT_CORE, 0)
     _set(resource.RLIMIT_FSIZE, 0)
-    _set(resource.RLIMIT_CPU, int(values["cpu_seconds"]))
+    _set(resource.RLIMIT_CPU, int(values["cpu_seconds"]), hard_margin=2)  # SIGXCPU first, SIGKILL after
     _set(resource.RLIMIT_AS, int(values["address_space_mib"]) * MIB)
     _set(resource.RLIMIT_NOFILE, int(values["open_files"]))
 
 
-def _set(which: int, value: int) -> None:
-    soft, hard = resource.getrlimit(which)
+def _set(which: int, value: int, hard_margin: int = 0) -> None:
+    _soft, hard = resource.getrlimit(which)
+    ceiling = value + hard_margin
     if hard != resource.RLIM_INFINITY:
-        value = min(value, hard)
-    resource.setrlimit(which, (value, value))
+        value, ceiling = min(value, hard), min(ceiling, hard)
+    resource.setrlimit(which, (value, ceiling))

@@ -62,10 +62,8 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
     wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
     program = launcher.start()
     try:
-        deadline = time.monotonic() + START_GRACE_SECONDS + wall_seconds
-        protocol.send(program.down_fd, {"op": "start", "source": spec.source, "limits": _limits(wall_seconds)},
-                      deadline=deadline)
-        exit_reason, error = _serve(program, session, deadline)
+        _handshake(program, spec.source, wall_seconds)
+        exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
     except protocol.ProtocolError:
         exit_reason, error = "crashed", "the program's process did not start"
     finally:
@@ -89,8 +87,14 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
     )
 
 
-def _limits(wall_seconds: float) -> dict:
-    return {"cpu_seconds": int(wall_seconds) + 10}
+def _handshake(program: launcher.ProgramProcess, source: str, wall_seconds: float) -> None:
+    """Wait for the interpreter to come up, then hand it the program and its limits."""
+    deadline = time.monotonic() + START_GRACE_SECONDS
+    hello = protocol.recv(program.up_fd, max_bytes=64, arrays=False, deadline=deadline)
+    if hello.get("op") != "hello":
+        raise protocol.ProtocolError("malformed", "no hello from the program's process")
+    limits = {"cpu_seconds": int(wall_seconds) + 5}
+    protocol.send(program.down_fd, {"op": "start", "source": source, "limits": limits}, deadline=deadline)
 
 
 def _serve(program: launcher.ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:

@@ -19,6 +19,7 @@ MOVE_MAX_STEPS = 150
 STALL_STEPS = 10  # a move ends early when the error has not shrunk by STALL_GAIN_M in this many steps
 STALL_GAIN_M = 0.0005
 GRIP_MAX_STEPS = 30
+GRIP_TOLERANCE_M = 0.002
 # The weld that drags the hand after the mocap body sags a few mm under gravity; an integral term
 # learns that offset near the target (and keeps it across moves, since it barely changes).
 SAG_GAIN = 0.1
@@ -94,16 +95,21 @@ class MetaWorldBackend(Backend):
         return float(np.linalg.norm(target - self.env.tcp_center))
 
     def grip(self, w: float) -> float:
-        self._grip_command = _jaw_command(w)
-        previous = self._jaw_width()
-        settled = 0
+        # The position servo is too weak to travel quickly to a partial opening, so the jaw is driven
+        # at full force towards `w` and then held there by the servo (or squeezes, at either end).
+        hold = _jaw_command(w)
+        previous, settled = self._jaw_width(), 0
         for _ in range(GRIP_MAX_STEPS):
-            self._advance(lambda: self._step(np.zeros(3)))
             width = self._jaw_width()
-            settled = settled + 1 if abs(width - previous) < 1e-4 else 0
-            previous = width
-            if settled >= 3:
+            if abs(hold) < 1.0 and abs(width - w) < GRIP_TOLERANCE_M:
                 break
+            self._grip_command = hold if abs(hold) == 1.0 else (1.0 if width > w else -1.0)
+            self._advance(lambda: self._step(np.zeros(3)))
+            settled = settled + 1 if abs(self._jaw_width() - previous) < 1e-4 else 0
+            previous = self._jaw_width()
+            if settled >= 3:  # closed on something, or at the end of travel
+                break
+        self._grip_command = hold
         return self._jaw_width()
 
     def _step(self, delta: np.ndarray) -> bool:

@@ -1,0 +1,46 @@
+"""The FastAPI application: routers under /api/v1, domain errors as JSON, the dashboard at /."""
+
+from __future__ import annotations
+
+from importlib.metadata import version
+
+from fastapi import FastAPI, Request
+from fastapi.responses import JSONResponse
+from sqlalchemy import text
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.auth.endpoints import router as keys_router
+from server.catalog.endpoints import router as catalog_router
+from server.config import Settings
+from server.database import make_engine, make_sessionmaker
+from server.errors import DomainError
+from server.programs.endpoints import router as programs_router
+from server.runs.endpoints import router as runs_router
+from web.pages import router as pages_router
+
+API_PREFIX = "/api/v1"
+
+
+def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None) -> FastAPI:
+    app = FastAPI(
+        title="Encore",
+        version=version("encore"),
+        description="Sandboxed evaluation of robot policy programs written by coding agents.",
+    )
+    app.state.settings = settings
+    app.state.sessions = sessions or make_sessionmaker(make_engine(settings.resolved_database_url()))
+    for router in (keys_router, catalog_router, programs_router, runs_router):
+        app.include_router(router, prefix=API_PREFIX)
+    app.include_router(pages_router)
+
+    @app.exception_handler(DomainError)
+    async def domain_error(_request: Request, exc: DomainError):
+        return JSONResponse(status_code=exc.status_code, content={"detail": exc.message, **exc.extra})
+
+    @app.get(f"{API_PREFIX}/health", tags=["meta"])
+    def health():
+        with app.state.sessions() as session:
+            session.execute(text("SELECT 1"))
+        return {"status": "ok", "version": version("encore")}
+
+    return app

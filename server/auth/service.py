@@ -1,0 +1,79 @@
+"""API keys: `enc_<prefix>_<secret>`, stored as a SHA-256 of the whole key (keys are random, so a
+fast hash is enough: there is no password to brute-force)."""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import secrets
+from dataclasses import dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.auth.models import ApiKey
+from server.catalog.models import Cell
+from server.errors import Invalid, NotFound
+
+ROLES = ("admin", "agent")
+
+
+@dataclass(frozen=True)
+class Principal:
+    """Who is calling: an admin sees everything; an agent only its cells."""
+
+    key_id: int
+    role: str
+    cell_ids: frozenset[str]
+
+    @property
+    def is_admin(self) -> bool:
+        return self.role == "admin"
+
+    def can_see(self, cell_id: str) -> bool:
+        return self.is_admin or cell_id in self.cell_ids
+
+
+def _digest(key: str) -> str:
+    return hashlib.sha256(key.encode()).hexdigest()
+
+
+def create_key(session: Session, role: str, cell_ids: list[str], name: str = "") -> tuple[ApiKey, str]:
+    if role not in ROLES:
+        raise Invalid(f"role must be one of {', '.join(ROLES)}, not {role!r}")
+    if role == "agent" and not cell_ids:
+        raise Invalid("an agent key needs at least one cell")
+    if role == "admin" and cell_ids:
+        raise Invalid("an admin key sees every cell; do not scope it")
+    cells = []
+    for cell_id in dict.fromkeys(cell_ids):
+        cell = session.get(Cell, cell_id)
+        if cell is None:
+            raise NotFound(f"cell {cell_id!r} not found")
+        cells.append(cell)
+    prefix = secrets.token_hex(4)
+    plaintext = f"enc_{prefix}_{secrets.token_urlsafe(24)}"
+    key = ApiKey(prefix=prefix, secret_sha256=_digest(plaintext), role=role, name=name, cells=cells)
+    session.add(key)
+    session.flush()
+    return key, plaintext
+
+
+def authenticate(session: Session, plaintext: str) -> Principal | None:
+    parts = plaintext.split("_", 2)
+    if len(parts) != 3 or parts[0] != "enc":
+        return None
+    key = session.scalar(select(ApiKey).where(ApiKey.prefix == parts[1]))
+    if key is None or key.revoked_at is not None:
+        return None
+    if not hmac.compare_digest(key.secret_sha256, _digest(plaintext)):
+        return None
+    return Principal(key.id, key.role, frozenset(key.cell_ids))
+
+
+def list_keys(session: Session) -> list[ApiKey]:
+    return list(session.scalars(select(ApiKey).order_by(ApiKey.id)))
+
+
+def has_admin(session: Session) -> bool:
+    return session.scalar(select(ApiKey.id).where(ApiKey.role == "admin", ApiKey.revoked_at.is_(None)).limit(1)) is not None

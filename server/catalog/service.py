@@ -1,0 +1,58 @@
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.auth.service import Principal
+from server.catalog import builtin
+from server.catalog.models import Cell, Suite, Task
+from server.errors import NotFound
+
+
+def sync_builtin(session: Session) -> None:
+    """Insert or update the built-in suites, tasks and cells (idempotent; run by `encore serve`)."""
+    for s in builtin.SUITES:
+        session.merge(Suite(id=s.id, name=s.name, backend=s.backend, description=s.description))
+    for t in builtin.TASKS:
+        session.merge(Task(id=t.id, suite_id=t.suite_id, env_name=t.env_name, intent=t.intent,
+                           horizon=t.horizon, cameras=t.cameras, notes=t.notes))
+    session.flush()
+    for c in builtin.cells():
+        _check_bands(c.id, c.dev_band, c.sealed_band)
+        cell = session.get(Cell, c.id) or Cell(id=c.id)
+        cell.task_id, cell.axis, cell.arm, cell.intent = c.task_id, c.axis, c.arm, c.intent
+        cell.scene, cell.budgets = c.scene, c.budgets
+        cell.dev_seed_lo, cell.dev_seed_hi = c.dev_band
+        cell.sealed_seed_lo, cell.sealed_seed_hi = c.sealed_band
+        session.add(cell)
+
+
+def _check_bands(cell_id: str, dev: tuple[int, int], sealed: tuple[int, int]) -> None:
+    if dev[0] > dev[1] or sealed[0] > sealed[1] or not (dev[1] < sealed[0] or sealed[1] < dev[0]):
+        raise ValueError(f"cell {cell_id}: development band {dev} and sealed band {sealed} must be disjoint ranges")
+
+
+def list_tasks(session: Session) -> list[Task]:
+    return list(session.scalars(select(Task).order_by(Task.id)))
+
+
+def get_task(session: Session, task_id: str) -> Task:
+    task = session.get(Task, task_id)
+    if task is None:
+        raise NotFound(f"task {task_id!r} not found")
+    return task
+
+
+def list_cells(session: Session, principal: Principal) -> list[Cell]:
+    query = select(Cell).order_by(Cell.id)
+    if not principal.is_admin:
+        query = query.where(Cell.id.in_(principal.cell_ids))
+    return list(session.scalars(query))
+
+
+def get_cell(session: Session, principal: Principal, cell_id: str) -> Cell:
+    """The cell, if the caller may see it; otherwise 404 (an agent learns nothing of other cells)."""
+    cell = session.get(Cell, cell_id) if principal.can_see(cell_id) else None
+    if cell is None:
+        raise NotFound(f"cell {cell_id!r} not found")
+    return cell

@@ -1,0 +1,252 @@
+"""`encore`: run the service (serve, worker, migrate) and talk to it over HTTP (everything else)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from server.cli.client import CliError, Client
+from server.cli.output import ProgressBar, emit_json, table
+from server.config import Settings
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+def settings_from(args) -> Settings:
+    overrides = {name: getattr(args, name) for name in ("data_dir", "database_url", "host", "port", "workers")
+                 if getattr(args, name, None) is not None}
+    return Settings(**overrides)
+
+
+def client_from(args) -> Client:
+    return Client(args.url or os.environ.get("ENCORE_URL", DEFAULT_URL), args.key or os.environ.get("ENCORE_KEY"))
+
+
+# --- service commands -----------------------------------------------------------------------------
+def cmd_serve(args) -> None:
+    from server.serve import serve
+
+    serve(settings_from(args))
+
+
+def cmd_worker(args) -> None:
+    from worker.main import main
+
+    main(settings_from(args), args.name)
+
+
+def cmd_migrate(args) -> None:
+    from server.database import upgrade
+
+    settings = settings_from(args)
+    settings.ensure_data_dir()
+    upgrade(settings.resolved_database_url())
+    print(f"database at head: {settings.resolved_database_url()}")
+
+
+# --- client commands ------------------------------------------------------------------------------
+def cmd_keys_create(args) -> None:
+    if args.offline:
+        key = _create_key_offline(args)
+    else:
+        key = client_from(args).post("/keys", json={"role": args.role, "cells": args.cell, "name": args.name})
+    if args.json:
+        emit_json(key)
+    else:
+        scope = ", ".join(key["cells"]) or "all cells"
+        print(key["key"])
+        print(f"({key['role']} key {key['prefix']}, {scope}; the secret is shown only now)", file=sys.stderr)
+
+
+def _create_key_offline(args) -> dict:
+    from server.auth.schemas import KeyOut
+    from server.auth.service import create_key
+    from server.catalog.service import sync_builtin
+    from server.database import make_engine, make_sessionmaker, transaction, upgrade
+    from server.errors import DomainError
+
+    settings = settings_from(args)
+    settings.ensure_data_dir()
+    upgrade(settings.resolved_database_url())
+    try:
+        with transaction(make_sessionmaker(make_engine(settings.resolved_database_url()))) as session:
+            sync_builtin(session)
+            key, plaintext = create_key(session, args.role, args.cell, args.name)
+            return {**KeyOut.of(key).model_dump(mode="json"), "key": plaintext}
+    except DomainError as exc:
+        raise CliError(exc.message) from None
+
+
+def cmd_keys_list(args) -> None:
+    keys = client_from(args).get("/keys")
+    emit_json(keys) if args.json else table(keys, ["id", "prefix", "role", "name", "cells", "revoked"])
+
+
+def cmd_tasks(args) -> None:
+    tasks = client_from(args).get("/tasks")
+    emit_json(tasks) if args.json else table(tasks, ["id", "backend", "horizon", "intent"])
+
+
+def cmd_cells(args) -> None:
+    cells = client_from(args).get("/cells")
+    emit_json(cells) if args.json else table(cells, ["id", "task", "axis", "arm", "dev_seeds", "frozen_version"])
+
+
+def cmd_brief(args) -> None:
+    brief = client_from(args).get(f"/cells/{args.cell}/brief")
+    emit_json(brief) if args.json else print(brief["text"])
+
+
+def cmd_submit(args) -> None:
+    path = Path(args.file)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CliError(f"cannot read {path}: {exc.strerror}") from None
+    version = client_from(args).post(f"/cells/{args.cell}/versions",
+                                     files={"file": (path.name, data, "text/x-python")})
+    if args.json:
+        emit_json(version)
+    else:
+        print(f"version {version['id']} (#{version['number']} of {version['cell']}) sha256 {version['sha256']}")
+
+
+def cmd_versions(args) -> None:
+    versions = client_from(args).get(f"/cells/{args.cell}/versions")
+    emit_json(versions) if args.json else table(versions, ["id", "number", "sha256", "size", "created_at"])
+
+
+def cmd_dev_run(args) -> None:
+    client = client_from(args)
+    run = client.post(f"/versions/{args.version}/runs", json={"seeds": args.seeds})
+    if args.wait:
+        run = wait_for_run(client, run["id"], args.poll)
+    _print_run(run, args.json)
+
+
+def wait_for_run(client: Client, run_id: int, poll: float) -> dict:
+    run = client.get(f"/runs/{run_id}")
+    bar = ProgressBar(run["total"])
+    while True:
+        note = f"({run['successes']} successes)" if run["successes"] is not None else ""
+        bar.update(run["finished"], note)
+        if run["state"] == "done":
+            bar.close()
+            return run
+        time.sleep(poll)
+        run = client.get(f"/runs/{run_id}")
+
+
+def _print_run(run: dict, as_json: bool) -> None:
+    if as_json:
+        emit_json(run)
+        return
+    print(f"run {run['id']}: {run['kind']} run of version {run['version']} on {run['cell']}, {run['state']}, "
+          f"{run['finished']}/{run['total']} finished, successes: {run['successes'] if run['successes'] is not None else 'sealed'}")
+    if run["episodes"]:
+        table(run["episodes"], ["seed", "state", "success", "exit_reason", "steps", "wall_time"])
+
+
+def cmd_show(args) -> None:
+    client = client_from(args)
+    if args.what == "run":
+        _print_run(client.get(f"/runs/{args.id}"), args.json)
+    elif args.what == "episode":
+        if args.seed is None:
+            raise CliError("show episode needs RUN and SEED")
+        episode = client.get(f"/runs/{args.id}/episodes/{args.seed}")
+        emit_json(episode) if args.json else _print_episode(episode)
+    else:
+        version = client.get(f"/versions/{args.id}")
+        emit_json(version) if args.json else print(version["source"], end="")
+
+
+def _print_episode(e: dict) -> None:
+    print(f"episode seed {e['seed']} of run {e['run']}: {e['state']}, success={e['success']}, "
+          f"exit={e['exit_reason']}, steps={e['steps']}, wall={e['wall_time']}s")
+    print(f"calls: {json.dumps((e['calls'] or {}).get('by_call', {}))}")
+    for entry in e["trace"] or []:
+        outcome = entry.get("error") or entry.get("ended") or json.dumps(entry.get("result"))[:100]
+        print(f"  {entry['i']:>3} t={entry['t_sim']:.3f}s {entry['call']}({json.dumps(entry['args'])[:60]}) -> {outcome}")
+    if e["output"]:
+        print("output:\n" + e["output"])
+    if e["error"]:
+        print("error:\n" + e["error"])
+
+
+# --- the parser -----------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--json", action="store_true", help="machine-readable output")
+    common.add_argument("--url", help=f"server URL (ENCORE_URL; default {DEFAULT_URL})")
+    common.add_argument("--key", help="API key (ENCORE_KEY)")
+    local = argparse.ArgumentParser(add_help=False)
+    local.add_argument("--data-dir", type=Path, help="data directory (ENCORE_DATA_DIR; default ./.encore)")
+    local.add_argument("--database-url", help="SQLAlchemy URL (ENCORE_DATABASE_URL; default SQLite in the data dir)")
+
+    parser = argparse.ArgumentParser(prog="encore", description=__doc__)
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = commands.add_parser("serve", parents=[local], help="run the server and local workers")
+    p.add_argument("--host")
+    p.add_argument("--port", type=int)
+    p.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    p.set_defaults(func=cmd_serve)
+    p = commands.add_parser("worker", parents=[local], help="run one worker process against the database")
+    p.add_argument("--name")
+    p.set_defaults(func=cmd_worker)
+    commands.add_parser("migrate", parents=[local], help="upgrade the database to the latest schema").set_defaults(func=cmd_migrate)
+
+    keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
+    p = keys.add_parser("create", parents=[common, local], help="create a key")
+    p.add_argument("--role", required=True, choices=["admin", "agent"])
+    p.add_argument("--cell", action="append", default=[], help="a cell an agent key may see (repeatable)")
+    p.add_argument("--name", default="")
+    p.add_argument("--offline", action="store_true", help="write to the database directly (for the first admin key)")
+    p.set_defaults(func=cmd_keys_create)
+    keys.add_parser("list", parents=[common], help="list keys").set_defaults(func=cmd_keys_list)
+
+    commands.add_parser("tasks", parents=[common], help="list tasks").set_defaults(func=cmd_tasks)
+    commands.add_parser("cells", parents=[common], help="list the cells this key sees").set_defaults(func=cmd_cells)
+    p = commands.add_parser("brief", parents=[common], help="print a cell's brief")
+    p.add_argument("cell")
+    p.set_defaults(func=cmd_brief)
+    p = commands.add_parser("submit", parents=[common], help="submit a program version")
+    p.add_argument("file")
+    p.add_argument("--cell", required=True)
+    p.set_defaults(func=cmd_submit)
+    p = commands.add_parser("versions", parents=[common], help="list a cell's program versions")
+    p.add_argument("cell")
+    p.set_defaults(func=cmd_versions)
+    p = commands.add_parser("dev-run", parents=[common], help="run a version on development seeds")
+    p.add_argument("version", type=int)
+    p.add_argument("--seeds", help="e.g. 51-55,60 (default: the whole development band)")
+    p.add_argument("--wait", action="store_true", help="wait for the run, with a progress bar")
+    p.add_argument("--poll", type=float, default=0.5, help=argparse.SUPPRESS)
+    p.set_defaults(func=cmd_dev_run)
+    p = commands.add_parser("show", parents=[common], help="show a run, an episode or a version")
+    p.add_argument("what", choices=["run", "episode", "version"])
+    p.add_argument("id", type=int)
+    p.add_argument("seed", type=int, nargs="?")
+    p.set_defaults(func=cmd_show)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

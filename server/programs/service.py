@@ -1,0 +1,57 @@
+from __future__ import annotations
+
+import hashlib
+
+from sqlalchemy import func, select
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
+
+from sandbox import static_check
+from server.auth.service import Principal
+from server.catalog.service import get_cell
+from server.errors import Conflict, Invalid, NotFound
+from server.programs.models import ProgramVersion
+
+
+def submit(session: Session, principal: Principal, cell_id: str, source: str) -> tuple[ProgramVersion, bool]:
+    """Store a new version of the cell's program; returns (version, created). Identical source
+    returns the existing version. A program that fails the static check is refused and not stored."""
+    cell = get_cell(session, principal, cell_id)
+    if cell.frozen_version_id is not None:
+        raise Conflict(f"cell {cell.id} is frozen at version {cell.frozen_version_id}; it takes no new versions")
+    verdict = static_check.check(source)
+    if not verdict.ok:
+        raise Invalid("the program was refused by the static check: " + "; ".join(map(str, verdict.violations)),
+                      violations=verdict.as_dict()["violations"])
+    sha256 = hashlib.sha256(source.encode()).hexdigest()
+    existing = _by_hash(session, cell.id, sha256)
+    if existing is not None:
+        return existing, False
+    for _ in range(3):  # two concurrent submissions may race for the next number
+        number = (session.scalar(select(func.max(ProgramVersion.number)).where(ProgramVersion.cell_id == cell.id)) or 0) + 1
+        version = ProgramVersion(cell_id=cell.id, number=number, sha256=sha256, source=source,
+                                 size=len(source.encode()), check=verdict.as_dict(), author_key_id=principal.key_id)
+        try:
+            with session.begin_nested():
+                session.add(version)
+            return version, True
+        except IntegrityError:
+            if (existing := _by_hash(session, cell.id, sha256)) is not None:
+                return existing, False
+    raise Conflict("could not allocate a version number; try again")
+
+
+def _by_hash(session: Session, cell_id: str, sha256: str) -> ProgramVersion | None:
+    return session.scalar(select(ProgramVersion).where(ProgramVersion.cell_id == cell_id, ProgramVersion.sha256 == sha256))
+
+
+def get_version(session: Session, principal: Principal, version_id: int) -> ProgramVersion:
+    version = session.get(ProgramVersion, version_id)
+    if version is None or not principal.can_see(version.cell_id):
+        raise NotFound(f"program version {version_id} not found")
+    return version
+
+
+def list_versions(session: Session, principal: Principal, cell_id: str) -> list[ProgramVersion]:
+    cell = get_cell(session, principal, cell_id)
+    return list(session.scalars(select(ProgramVersion).where(ProgramVersion.cell_id == cell.id).order_by(ProgramVersion.number)))

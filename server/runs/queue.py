@@ -1,0 +1,194 @@
+"""The episode queue in the database: claim with a lease, renew, record exactly once, reap.
+
+Every write that ends an attempt is conditional on (episode id, attempt, state = leased): the attempt
+number is a fencing token, so a worker that lost its lease cannot overwrite the result of the one that
+took the episode over. PostgreSQL claimers skip each other's locked rows; SQLite serializes writers.
+"""
+
+from __future__ import annotations
+
+import socket
+from dataclasses import dataclass
+from datetime import timedelta
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session, sessionmaker
+
+from server.catalog.models import Cell, Task
+from server.database import transaction, utcnow
+from server.programs.models import ProgramVersion
+from server.runs.models import Episode, EpisodeState, Run, Worker
+
+RESULT_FIELDS = (
+    "success", "exit_reason", "steps", "sim_time", "wall_time", "calls", "error", "output", "trace", "environment",
+)
+
+
+@dataclass(frozen=True)
+class Job:
+    episode_id: int
+    attempt: int
+    owner: str
+    run_id: int
+    seed: int
+    backend: str
+    env_name: str
+    horizon: int
+    cameras: list
+    scene: dict
+    budgets: dict
+    source: str
+    sha256: str
+
+
+def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float) -> Job | None:
+    now = utcnow()
+    with transaction(factory) as session:
+        next_queued = (
+            select(Episode.id)
+            .where(Episode.state == EpisodeState.QUEUED)
+            .order_by(Episode.id)
+            .limit(1)
+            .with_for_update(skip_locked=True)
+            .scalar_subquery()
+        )
+        row = session.execute(
+            update(Episode)
+            .where(Episode.id == next_queued, Episode.state == EpisodeState.QUEUED)
+            .values(
+                state=EpisodeState.LEASED,
+                attempt=Episode.attempt + 1,
+                lease_owner=owner,
+                lease_expires_at=now + timedelta(seconds=lease_seconds),
+            )
+            .returning(Episode.id, Episode.attempt)
+        ).first()
+        if row is None:
+            return None
+        session.execute(update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
+        return _job(session, row.id, row.attempt, owner)
+
+
+def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
+    episode, run, version, cell, task = session.execute(
+        select(Episode, Run, ProgramVersion, Cell, Task)
+        .join(Run, Episode.run_id == Run.id)
+        .join(ProgramVersion, Run.version_id == ProgramVersion.id)
+        .join(Cell, Run.cell_id == Cell.id)
+        .join(Task, Cell.task_id == Task.id)
+        .where(Episode.id == episode_id)
+    ).one()
+    return Job(
+        episode_id=episode.id, attempt=attempt, owner=owner, run_id=run.id, seed=episode.seed,
+        backend=task.suite.backend, env_name=task.env_name, horizon=task.horizon, cameras=list(task.cameras),
+        scene=dict(cell.scene), budgets=dict(cell.budgets), source=version.source, sha256=version.sha256,
+    )
+
+
+def _held(job: Job):
+    return (Episode.id == job.episode_id, Episode.attempt == job.attempt, Episode.state == EpisodeState.LEASED)
+
+
+def renew(factory: sessionmaker[Session], job: Job, lease_seconds: float) -> bool:
+    """Extend the lease; False means it was lost (expired and taken over)."""
+    now = utcnow()
+    with transaction(factory) as session:
+        result = session.execute(
+            update(Episode).where(*_held(job)).values(lease_expires_at=now + timedelta(seconds=lease_seconds))
+        )
+        session.execute(update(Worker).where(Worker.id == job.owner).values(heartbeat_at=now))
+        return result.rowcount == 1
+
+
+def record_result(factory: sessionmaker[Session], job: Job, result: dict) -> bool:
+    """Write the episode's result once; False if this attempt no longer holds the lease."""
+    values = {name: result[name] for name in RESULT_FIELDS}
+    with transaction(factory) as session:
+        written = session.execute(
+            update(Episode)
+            .where(*_held(job))
+            .values(**values, state=EpisodeState.DONE, lease_owner=None, lease_expires_at=None, finished_at=utcnow())
+        ).rowcount == 1
+        if written:
+            _finish_run_if_complete(session, job.run_id)
+        _worker_idle(session, job.owner)
+        return written
+
+
+def record_infra_failure(factory: sessionmaker[Session], job: Job, error: str, max_attempts: int) -> bool:
+    """The worker, not the program, failed: requeue the episode, or fail it after max_attempts."""
+    with transaction(factory) as session:
+        written = _fail_attempt(session, job.episode_id, job.attempt, f"{job.owner}: {error}", max_attempts)
+        _worker_idle(session, job.owner)
+        return written
+
+
+def release(factory: sessionmaker[Session], job: Job) -> None:
+    """Give an episode back untouched (the worker is shutting down)."""
+    with transaction(factory) as session:
+        session.execute(
+            update(Episode).where(*_held(job)).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None)
+        )
+        _worker_idle(session, job.owner)
+
+
+def reap_expired(factory: sessionmaker[Session], max_attempts: int) -> int:
+    """Requeue (or fail) episodes whose worker stopped renewing its lease. Returns how many."""
+    now = utcnow()
+    with transaction(factory) as session:
+        expired = session.execute(
+            select(Episode.id, Episode.attempt, Episode.lease_owner)
+            .where(Episode.state == EpisodeState.LEASED, Episode.lease_expires_at < now)
+            .with_for_update(skip_locked=True)
+        ).all()
+        return sum(
+            _fail_attempt(session, row.id, row.attempt, f"{row.lease_owner}: lease expired (worker lost)", max_attempts)
+            for row in expired
+        )
+
+
+def _fail_attempt(session: Session, episode_id: int, attempt: int, error: str, max_attempts: int) -> bool:
+    episode = session.get(Episode, episode_id, with_for_update=True)
+    if episode is None or episode.attempt != attempt or episode.state != EpisodeState.LEASED:
+        return False
+    errors = [*episode.infra_errors, {"attempt": attempt, "error": error[-4000:], "at": utcnow().isoformat()}]
+    values = {"infra_errors": errors, "lease_owner": None, "lease_expires_at": None}
+    if len(errors) >= max_attempts:
+        values |= {"state": EpisodeState.FAILED, "exit_reason": "infrastructure", "error": error[-4000:],
+                   "success": None, "finished_at": utcnow()}
+    else:
+        values |= {"state": EpisodeState.QUEUED}
+    written = session.execute(update(Episode).where(
+        Episode.id == episode_id, Episode.attempt == attempt, Episode.state == EpisodeState.LEASED
+    ).values(**values)).rowcount == 1
+    if written and values["state"] == EpisodeState.FAILED:
+        _finish_run_if_complete(session, episode.run_id)
+    return written
+
+
+def _finish_run_if_complete(session: Session, run_id: int) -> None:
+    # Lock the run row so that two workers finishing its last two episodes cannot both miss the end.
+    session.execute(select(Run.id).where(Run.id == run_id).with_for_update())
+    unfinished = session.scalar(
+        select(func.count()).select_from(Episode).where(
+            Episode.run_id == run_id, Episode.state.not_in(EpisodeState.FINISHED)
+        )
+    )
+    if unfinished == 0:
+        session.execute(update(Run).where(Run.id == run_id, Run.finished_at.is_(None)).values(finished_at=utcnow()))
+
+
+def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: dict) -> None:
+    with transaction(factory) as session:
+        worker = session.get(Worker, owner) or Worker(id=owner, host=socket.gethostname(), pid=pid)
+        worker.info, worker.heartbeat_at, worker.episode_id = info, utcnow(), None
+        session.add(worker)
+
+
+def heartbeat(factory: sessionmaker[Session], owner: str) -> None:
+    with transaction(factory) as session:
+        session.execute(update(Worker).where(Worker.id == owner).values(heartbeat_at=utcnow()))
+
+
+def _worker_idle(session: Session, owner: str) -> None:
+    session.execute(update(Worker).where(Worker.id == owner).values(episode_id=None, heartbeat_at=utcnow()))

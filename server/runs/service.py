@@ -1,0 +1,82 @@
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.auth.service import Principal
+from server.catalog.models import Cell
+from server.errors import Conflict, Invalid, NotFound
+from server.programs.service import get_version
+from server.runs.models import Episode, Run
+
+MAX_SEEDS_PER_RUN = 100
+
+
+def parse_seeds(spec: str | list[int] | None, band: range) -> list[int]:
+    """Seeds from a list or a string like "51-55,60"; None means the whole band. All must lie in it."""
+    if spec is None:
+        return list(band)
+    seeds = _expand(spec) if isinstance(spec, str) else list(spec)
+    if not seeds:
+        raise Invalid("no seeds given")
+    if len(seeds) > MAX_SEEDS_PER_RUN:
+        raise Invalid(f"at most {MAX_SEEDS_PER_RUN} seeds per run")
+    outside = sorted({s for s in seeds if s not in band})
+    if outside:
+        raise Invalid(f"seeds {_compact(outside)} are outside the development band {band.start}-{band.stop - 1}")
+    return sorted(set(seeds))
+
+
+def _expand(text: str) -> list[int]:
+    seeds = []
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        lo, sep, hi = part.partition("-")
+        try:
+            first, last = int(lo), int(hi) if sep else int(lo)
+        except ValueError:
+            raise Invalid(f"cannot read seeds {text!r}: write them like 51-55,60") from None
+        if last < first or last - first >= MAX_SEEDS_PER_RUN:
+            raise Invalid(f"bad seed range {part!r}")
+        seeds.extend(range(first, last + 1))
+    return seeds
+
+
+def _compact(seeds: list[int]) -> str:
+    return ", ".join(map(str, seeds[:10])) + (" ..." if len(seeds) > 10 else "")
+
+
+def create_dev_run(session: Session, principal: Principal, version_id: int, seeds: str | list[int] | None) -> Run:
+    version = get_version(session, principal, version_id)
+    cell = session.get(Cell, version.cell_id)
+    if cell.frozen_version_id is not None:
+        raise Conflict(f"cell {cell.id} is frozen; development runs are closed")
+    chosen = parse_seeds(seeds, cell.dev_seeds)
+    run = Run(cell_id=cell.id, version_id=version.id, kind="dev", seeds=chosen, created_by_key_id=principal.key_id)
+    run.episodes = [Episode(seed=s) for s in chosen]
+    session.add(run)
+    session.flush()
+    return run
+
+
+def get_run(session: Session, principal: Principal, run_id: int) -> Run:
+    run = session.get(Run, run_id)
+    if run is None or not principal.can_see(run.cell_id):
+        raise NotFound(f"run {run_id} not found")
+    return run
+
+
+def list_runs(session: Session, principal: Principal, cell_id: str | None = None, limit: int = 50) -> list[Run]:
+    query = select(Run).order_by(Run.id.desc()).limit(limit)
+    if cell_id is not None:
+        query = query.where(Run.cell_id == cell_id)
+    if not principal.is_admin:
+        query = query.where(Run.cell_id.in_(principal.cell_ids))
+    return list(session.scalars(query))
+
+
+def get_episode(session: Session, principal: Principal, run_id: int, seed: int) -> Episode:
+    run = get_run(session, principal, run_id)
+    episode = session.scalar(select(Episode).where(Episode.run_id == run.id, Episode.seed == seed))
+    if episode is None:
+        raise NotFound(f"run {run_id} has no episode for seed {seed}")
+    return episode

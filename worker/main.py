@@ -1,0 +1,118 @@
+"""A worker process: claim an episode, run it under a renewed lease, record its result, repeat."""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+import traceback
+import uuid
+
+from server.config import Settings
+from server.database import make_engine, make_sessionmaker
+from server.runs import queue
+from worker.episode import JAIL_PROFILE, EpisodeSpec, run_episode
+
+log = logging.getLogger("encore.worker")
+REAP_EVERY_SECONDS = 5.0
+
+
+class Shutdown(BaseException):
+    """Raised in the main thread by SIGTERM while an episode runs, so that it is handed back at once."""
+
+
+class LeaseKeeper:
+    """Renews a job's lease in the background while its episode runs."""
+
+    def __init__(self, factory, job: queue.Job, lease_seconds: float):
+        self._factory, self._job, self._lease = factory, job, lease_seconds
+        self._stop = threading.Event()
+        self.lost = False
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self._lease / 3):
+            try:
+                if not queue.renew(self._factory, self._job, self._lease):
+                    self.lost = True
+                    return
+            except Exception:  # a transient database error: try again at the next tick
+                log.exception("lease renewal failed")
+
+
+def spec_for(job: queue.Job) -> EpisodeSpec:
+    return EpisodeSpec(
+        backend=job.backend, env_name=job.env_name, seed=job.seed, horizon=job.horizon, cameras=job.cameras,
+        source=job.source, sha256=job.sha256, budgets=job.budgets, scene=job.scene,
+    )
+
+
+class WorkerLoop:
+    def __init__(self, settings: Settings, name: str | None = None):
+        self.settings = settings
+        self.owner = name or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+        self.factory = make_sessionmaker(make_engine(settings.resolved_database_url()))
+        self.stopping = threading.Event()
+        self.busy = False
+        self._last_reap = 0.0
+
+    def on_signal(self, *_):
+        self.stopping.set()
+        if self.busy:
+            raise Shutdown()
+
+    def run(self) -> None:
+        queue.register_worker(self.factory, self.owner, os.getpid(), {"jail": JAIL_PROFILE})
+        log.info("worker %s ready", self.owner)
+        while not self.stopping.is_set():
+            self._reap_now_and_then()
+            job = queue.claim(self.factory, self.owner, self.settings.lease_seconds)
+            if job is None:
+                self.stopping.wait(self.settings.poll_seconds)
+                continue
+            self.busy = True
+            try:
+                self.execute(job)
+            except Shutdown:
+                queue.release(self.factory, job)
+                log.info("episode %s handed back on shutdown", job.episode_id)
+            finally:
+                self.busy = False
+
+    def execute(self, job: queue.Job) -> None:
+        log.info("episode %s (run %s, seed %s, attempt %s)", job.episode_id, job.run_id, job.seed, job.attempt)
+        with LeaseKeeper(self.factory, job, self.settings.lease_seconds) as lease:
+            try:
+                result = run_episode(spec_for(job))
+            except Exception:
+                queue.record_infra_failure(self.factory, job, traceback.format_exc(), self.settings.max_attempts)
+                log.exception("episode %s failed in the worker", job.episode_id)
+                return
+        if lease.lost or not queue.record_result(self.factory, job, result.as_dict()):
+            log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
+
+    def _reap_now_and_then(self) -> None:
+        if time.monotonic() - self._last_reap > REAP_EVERY_SECONDS:
+            self._last_reap = time.monotonic()
+            if reaped := queue.reap_expired(self.factory, self.settings.max_attempts):
+                log.warning("requeued %d episodes with expired leases", reaped)
+            queue.heartbeat(self.factory, self.owner)
+
+
+def main(settings: Settings, name: str | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    loop = WorkerLoop(settings, name)
+    signal.signal(signal.SIGTERM, loop.on_signal)
+    signal.signal(signal.SIGINT, loop.on_signal)
+    loop.run()
