@@ -1,4 +1,4 @@
-"""The program's process: it applies its limits, then runs the policy's `run(api)`.
+"""The program's process: forked from the zygote and jailed, it runs the policy's `run(api)`.
 
 Every `api` method is a request over the channel; the worker owns the world and answers. The process
 holds no simulator, no database handle and no benchmark path, only the two ends of the channel.
@@ -16,8 +16,9 @@ import traceback
 
 import numpy as np
 
-from sandbox import limits, protocol
+from sandbox import protocol
 from sandbox.api_spec import CALLS, REQUIRED
+from sandbox.frames import FrameReader
 
 PROGRAM_FILENAME = "policy.py"
 
@@ -27,14 +28,14 @@ class ApiError(Exception):
 
 
 class Channel:
-    def __init__(self, down_fd: int, up_fd: int):
-        self._down, self._up = down_fd, up_fd
+    def __init__(self, down_fd: int, up_fd: int, frames: FrameReader):
+        self._down, self._up, self._frames = down_fd, up_fd, frames
         self._lock = threading.Lock()
 
     def call(self, name: str, args: list):
         with self._lock:
             protocol.send(self._up, {"op": "call", "name": name, "args": args})
-            reply = protocol.recv(self._down, max_bytes=protocol.MAX_REPLY_BYTES, arrays=True)
+            reply = protocol.recv(self._down, max_bytes=protocol.MAX_REPLY_BYTES, arrays=True, frames=self._frames)
         if "error" in reply:
             raise ApiError(reply["error"])
         return reply.get("ok")
@@ -105,18 +106,20 @@ def run_program(source: str, api: Api) -> tuple[str, str | None]:
 
 def program_traceback(exc: BaseException) -> str:
     """The traceback restricted to the program's own frames."""
-    tb = traceback.TracebackException.from_exception(exc)
+    # Source lines are looked up for the program's frames only: other files cannot be opened in the jail.
+    tb = traceback.TracebackException.from_exception(exc, lookup_lines=False)
     frames = [f for f in tb.stack if f.filename == PROGRAM_FILENAME]
-    tb.stack = traceback.StackSummary.from_list(frames)
+    tb.stack = traceback.StackSummary.from_list(
+        [(f.filename, f.lineno, f.name, linecache.getline(PROGRAM_FILENAME, f.lineno).strip()) for f in frames])
     return "".join(tb.format())
 
 
-def main(down_fd: int, up_fd: int) -> None:
-    protocol.send(up_fd, {"op": "hello"})  # the interpreter is up; the program's clock starts now
+def main(down_fd: int, up_fd: int, frames_fd: int) -> None:
+    """Runs in the jailed child, forked from the zygote."""
+    protocol.send(up_fd, {"op": "hello"})  # the jail is up; the program's clock starts now
     start = protocol.recv(down_fd, max_bytes=protocol.MAX_REPLY_BYTES, arrays=False)
-    limits.apply(start.get("limits", {}))
     sys.stdout.reconfigure(line_buffering=True)
-    channel = Channel(down_fd, up_fd)
+    channel = Channel(down_fd, up_fd, FrameReader(frames_fd))
     status, error = run_program(start["source"], Api(channel))
     sys.stdout.flush()
     sys.stderr.flush()

@@ -1,30 +1,44 @@
-"""Starts a program's process and tears it down: a fresh interpreter, its own session and process
-group, a scrubbed environment, an empty working directory, and only the channel's file descriptors."""
+"""The worker's handle on the jail: it starts the zygote, asks it for one jailed child per episode,
+and tears the child down (the whole process group) when the episode ends."""
 
 from __future__ import annotations
 
 import os
+import select
 import signal
+import socket
 import subprocess
 import sys
-import tempfile
 import threading
-from dataclasses import dataclass, field
+import time
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+
+import msgpack
+
+from sandbox import jail
+from sandbox.frames import FrameWriter
 
 ROOT = str(Path(__file__).resolve().parent.parent)
 OUTPUT_LIMIT_BYTES = 64 * 1024
+READY_TIMEOUT_SECONDS = 120.0
+EXIT_TIMEOUT_SECONDS = 10.0
 
-# The sandbox package is put on the path to start the runtime and taken off before the program runs.
+# The sandbox package is put on the path to start the zygote, and taken off again.
 BOOTSTRAP = (
     "import sys\n"
     f"sys.path.insert(0, {ROOT!r})\n"
-    "from sandbox import child\n"
-    f"sys.path.remove({ROOT!r})\n"
-    "child.main(int(sys.argv[1]), int(sys.argv[2]))\n"
+    "from sandbox import zygote\n"
+    "zygote.main(int(sys.argv[1]))\n"
 )
+ENVIRONMENT = {
+    "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
+    **{k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")},
+}
 
-THREAD_PINS = {k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
+
+class JailUnavailable(Exception):
+    """The zygote could not be started or stopped answering."""
 
 
 class OutputCollector:
@@ -55,50 +69,114 @@ class OutputCollector:
 
 @dataclass
 class ProgramProcess:
-    process: subprocess.Popen
+    pid: int
     down_fd: int  # the worker writes replies here
     up_fd: int  # the worker reads requests here
     output: OutputCollector
-    workdir: tempfile.TemporaryDirectory
+    frames: FrameWriter
+    zygote: "ZygoteClient"
+    returncode: int | None = None
     _closed: bool = field(default=False, repr=False)
 
-    @property
-    def pid(self) -> int:
-        return self.process.pid
-
-    def kill(self) -> int:
-        """Kill the whole process group; returns the exit status (negative: the signal)."""
+    def kill(self) -> int | None:
+        """Kill the program's process group; returns its exit status (negative: the signal)."""
         if not self._closed:
             self._closed = True
             try:
-                os.killpg(self.process.pid, signal.SIGKILL)
-            except ProcessLookupError:
+                os.killpg(self.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
                 pass
-            self.process.wait()
+            self.returncode = self.zygote.wait_exit(self.pid)
             for fd in (self.down_fd, self.up_fd):
                 os.close(fd)
-            self.workdir.cleanup()
-        return self.process.returncode
+            self.frames.close()
+        return self.returncode
 
 
-def start(python: str = sys.executable) -> ProgramProcess:
-    down_r, down_w = os.pipe()
-    up_r, up_w = os.pipe()
-    out_r, out_w = os.pipe()
-    workdir = tempfile.TemporaryDirectory(prefix="encore-program-")
-    env = {"PATH": "/usr/bin:/bin", "HOME": workdir.name, "LANG": "C.UTF-8", "PYTHONHASHSEED": "0", **THREAD_PINS}
-    try:
-        process = subprocess.Popen(
-            [python, "-I", "-c", BOOTSTRAP, str(down_r), str(up_w)],
-            pass_fds=(down_r, up_w),
-            stdin=subprocess.DEVNULL,
-            stdout=out_w,
-            stderr=out_w,
-            cwd=workdir.name,
-            env=env,
-            start_new_session=True,
-        )
-    finally:
-        for fd in (down_r, up_w, out_w):
-            os.close(fd)
-    return ProgramProcess(process, down_w, up_r, OutputCollector(out_r), workdir)
+class ZygoteClient:
+    def __init__(self, python: str = sys.executable):
+        self.python = python
+        self.process: subprocess.Popen | None = None
+        self.control: socket.socket | None = None
+        self.profile: list[str] = []
+        self.layers: list[dict] = []
+        self._exited: dict[int, int] = {}
+
+    def start(self) -> "ZygoteClient":
+        ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        self.process = subprocess.Popen([self.python, "-I", "-c", BOOTSTRAP, str(theirs.fileno())],
+                                        pass_fds=[theirs.fileno()], env=ENVIRONMENT, cwd="/",
+                                        stdin=subprocess.DEVNULL, start_new_session=True)
+        theirs.close()
+        self.control = ours
+        ready = self._receive(time.monotonic() + READY_TIMEOUT_SECONDS)
+        if ready.get("op") != "ready":
+            raise JailUnavailable(f"zygote said {ready!r} instead of ready")
+        self.profile, self.layers = ready["profile"], ready["layers"]
+        return self
+
+    @property
+    def alive(self) -> bool:
+        return self.process is not None and self.process.poll() is None
+
+    def ensure_running(self) -> "ZygoteClient":
+        if not self.alive:
+            self.close()
+            self.start()
+        return self
+
+    def spawn(self, limits: jail.Limits) -> ProgramProcess:
+        self.ensure_running()
+        down_r, down_w = os.pipe()
+        up_r, up_w = os.pipe()
+        out_r, out_w = os.pipe()
+        frames = FrameWriter()
+        try:
+            socket.send_fds(self.control, [msgpack.packb({"op": "spawn", "limits": asdict(limits)})],
+                            [down_r, up_w, out_w, frames.fd])
+            reply = self._receive(time.monotonic() + READY_TIMEOUT_SECONDS, want="spawned")
+        except BaseException:
+            for fd in (down_w, up_r, out_r):
+                os.close(fd)
+            frames.close()
+            raise
+        finally:
+            for fd in (down_r, up_w, out_w):
+                os.close(fd)
+        return ProgramProcess(reply["pid"], down_w, up_r, OutputCollector(out_r), frames, self)
+
+    def wait_exit(self, pid: int) -> int | None:
+        deadline = time.monotonic() + EXIT_TIMEOUT_SECONDS
+        while pid not in self._exited:
+            try:
+                self._receive(deadline, want="exited")
+            except JailUnavailable:
+                return None
+        return self._exited.pop(pid)
+
+    def _receive(self, deadline: float, want: str | None = None) -> dict:
+        """The next message (exit notices are filed on the way); raises JailUnavailable on silence."""
+        while True:
+            timeout = deadline - time.monotonic()
+            if timeout <= 0 or not self.control or not select.select([self.control], [], [], timeout)[0]:
+                raise JailUnavailable("the zygote did not answer in time")
+            data = self.control.recv(1 << 16)
+            if not data:
+                raise JailUnavailable("the zygote exited")
+            message = msgpack.unpackb(data)
+            if message.get("op") == "exited":
+                self._exited[message["pid"]] = message["status"]
+            if want is None or message.get("op") == want:
+                return message
+
+    def close(self) -> None:
+        if self.control is not None:
+            self.control.close()
+            self.control = None
+        if self.process is not None:
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+            self.process = None

@@ -17,7 +17,8 @@ import numpy as np
 HEADER = struct.Struct(">I")
 MAX_REQUEST_BYTES = 1 << 20  # child -> worker
 MAX_REPLY_BYTES = 64 << 20  # worker -> child (frames)
-ARRAY_EXT = 1
+ARRAY_EXT = 1  # an array inline: [dtype, shape, bytes]
+SHARED_ARRAY_EXT = 2  # an array in the frame memory: [dtype, shape, offset, nbytes]
 ARRAY_DTYPES = frozenset({"|u1", "<f4", "<f8", "<i4", "<i8", "|b1"})
 
 
@@ -30,45 +31,63 @@ class ProtocolError(Exception):
         self.detail = detail
 
 
-def _encode_default(obj):
-    if isinstance(obj, np.ndarray):
-        array = np.ascontiguousarray(obj)
-        if array.dtype.str not in ARRAY_DTYPES:
-            array = array.astype(np.float64)
-        meta = msgpack.packb([array.dtype.str, list(array.shape), array.tobytes()])
-        return msgpack.ExtType(ARRAY_EXT, meta)
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, tuple):
-        return list(obj)
-    raise TypeError(f"cannot send a {type(obj).__name__}")
+def _encoder(frames):
+    def encode(obj):
+        if isinstance(obj, np.ndarray):
+            array = obj if obj.dtype.str in ARRAY_DTYPES else obj.astype(np.float64)
+            placed = frames.place(array) if frames is not None else None
+            if placed is not None:
+                return msgpack.ExtType(SHARED_ARRAY_EXT, msgpack.packb([array.dtype.str, list(array.shape), *placed]))
+            meta = msgpack.packb([array.dtype.str, list(array.shape), np.ascontiguousarray(array).tobytes()])
+            return msgpack.ExtType(ARRAY_EXT, meta)
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if isinstance(obj, tuple):
+            return list(obj)
+        raise TypeError(f"cannot send a {type(obj).__name__}")
+
+    return encode
 
 
-def _decode_array(code: int, data: bytes):
-    if code != ARRAY_EXT:
+def _array_decoder(frames):
+    def decode(code: int, data: bytes):
+        if code == ARRAY_EXT:
+            dtype, shape, raw = msgpack.unpackb(data)
+            _check_dtype(dtype)
+            return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape)
+        if code == SHARED_ARRAY_EXT and frames is not None:
+            dtype, shape, offset, nbytes = msgpack.unpackb(data)
+            _check_dtype(dtype)
+            return frames.take(offset, nbytes, dtype, shape)
         raise ProtocolError("malformed", f"unknown extension type {code}")
-    dtype, shape, raw = msgpack.unpackb(data)
+
+    return decode
+
+
+def _check_dtype(dtype: str) -> None:
     if dtype not in ARRAY_DTYPES:
         raise ProtocolError("malformed", f"array dtype {dtype!r} not allowed")
-    return np.frombuffer(raw, dtype=np.dtype(dtype)).reshape(shape)
 
 
 def _refuse_extension(code: int, _data: bytes):
     raise ProtocolError("malformed", f"extension type {code} not accepted from the program")
 
 
-def pack(message: dict) -> bytes:
-    body = msgpack.packb(message, default=_encode_default, use_bin_type=True)
+def pack(message: dict, frames=None) -> bytes:
+    """A frame; with a FrameWriter, large arrays go to the frame memory and the message points at them."""
+    if frames is not None:
+        frames.begin()
+    body = msgpack.packb(message, default=_encoder(frames), use_bin_type=True)
     return HEADER.pack(len(body)) + body
 
 
-def unpack(body: bytes, *, arrays: bool) -> dict:
+def unpack(body: bytes, *, arrays: bool, frames=None) -> dict:
     try:
         message = msgpack.unpackb(
             body,
             raw=False,
             strict_map_key=True,
-            ext_hook=_decode_array if arrays else _refuse_extension,
+            ext_hook=_array_decoder(frames) if arrays else _refuse_extension,
         )
     except ProtocolError:
         raise
@@ -79,9 +98,9 @@ def unpack(body: bytes, *, arrays: bool) -> dict:
     return message
 
 
-def send(fd: int, message: dict, *, deadline: float | None = None) -> None:
+def send(fd: int, message: dict, *, deadline: float | None = None, frames=None) -> None:
     """Write one frame; with a deadline, a peer that stops reading cannot block the sender forever."""
-    data = memoryview(pack(message))
+    data = memoryview(pack(message, frames))
     while data:
         if deadline is not None:
             timeout = deadline - time.monotonic()
@@ -94,11 +113,11 @@ def send(fd: int, message: dict, *, deadline: float | None = None) -> None:
         data = data[written:]
 
 
-def recv(fd: int, *, max_bytes: int, arrays: bool, deadline: float | None = None) -> dict:
+def recv(fd: int, *, max_bytes: int, arrays: bool, deadline: float | None = None, frames=None) -> dict:
     (length,) = HEADER.unpack(_read_exactly(fd, HEADER.size, deadline))
     if length > max_bytes:
         raise ProtocolError("oversize", f"frame of {length} bytes exceeds {max_bytes}")
-    return unpack(_read_exactly(fd, length, deadline), arrays=arrays)
+    return unpack(_read_exactly(fd, length, deadline), arrays=arrays, frames=frames)
 
 
 def _read_exactly(fd: int, size: int, deadline: float | None) -> bytes:

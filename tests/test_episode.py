@@ -28,7 +28,7 @@ def test_a_program_that_returns():
     assert result.trace[1]["args"] == {"message": "hello 42"}
     assert result.calls["by_call"] == {"eef": 1, "log": 1}
     assert result.environment["versions"]["mujoco"] == "3.3.0"
-    assert result.environment["jail"] == "subprocess"
+    assert {"seccomp", "landlock", "rlimits"} <= set(result.environment["jail"])
 
 
 def test_the_error_is_the_programs_own_traceback():
@@ -92,18 +92,18 @@ def test_the_wall_clock_kills_a_busy_program():
 
 def test_a_crashing_interpreter_is_classified():
     result = episode("""
-        import ctypes
+        import numpy as np
         def run(api):
-            ctypes.string_at(0)
+            np.lib.stride_tricks.as_strided(np.zeros(1), shape=(1 << 40,), strides=(1 << 12,)).sum()
     """)
     assert result.exit_reason == "crashed" and "SIGSEGV" in result.error
 
 
 def test_garbage_on_the_channel_is_a_protocol_error():
     result = episode("""
-        import os
+        import numpy as np
         def run(api):
-            os.write(api._channel._up, b"\\x00\\x00\\x00\\x07garbage")
+            np.lib.npyio.os.write(api._channel._up, b"\\x00\\x00\\x00\\x07garbage")
             api.eef()
     """)
     assert result.exit_reason == "protocol_error"

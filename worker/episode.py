@@ -1,4 +1,4 @@
-"""Runs one episode: the world in this process, the program in its own, the API between them."""
+"""Runs one episode: the world in this process, the program in a jailed child, the API between them."""
 
 from __future__ import annotations
 
@@ -7,13 +7,13 @@ import signal
 import time
 from dataclasses import asdict, dataclass, field
 
-from sandbox import launcher, protocol
+from sandbox import jail, protocol, static_check
+from sandbox.launcher import ProgramProcess, ZygoteClient
 from worker.backends import EpisodeEnded, make_backend
 from worker.session import ApiSession
 
-JAIL_PROFILE = "subprocess"  # fresh interpreter, own session, scrubbed env, rlimits (the full jail: issue 3)
 DEFAULT_WALL_SECONDS = 300.0
-START_GRACE_SECONDS = 20.0  # the interpreter's start and numpy's import are not the program's time
+HELLO_SECONDS = 10.0  # from fork to the child's first message
 MAX_ERROR_CHARS = 20_000
 
 
@@ -51,53 +51,76 @@ class EpisodeResult:
         return asdict(self)
 
 
+class EpisodeRunner:
+    """Runs episodes one after another through one zygote (a worker holds one of these)."""
+
+    def __init__(self, zygote: ZygoteClient | None = None):
+        self.zygote = zygote or ZygoteClient()
+
+    @property
+    def profile(self) -> list[str]:
+        return self.zygote.ensure_running().profile
+
+    def close(self) -> None:
+        self.zygote.close()
+
+    def run(self, spec: EpisodeSpec) -> EpisodeResult:
+        if hashlib.sha256(spec.source.encode()).hexdigest() != spec.sha256:
+            raise IntegrityError("program source does not match its recorded sha256")
+        started = time.monotonic()
+        backend = make_backend(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
+                               scene=spec.scene)
+        session = ApiSession(backend, spec.budgets)
+        try:
+            verdict = static_check.check(spec.source)
+            if not verdict.ok:  # checked at submission too; a refused program never runs
+                exit_reason, error, output = "refused", "; ".join(map(str, verdict.violations)), ""
+            else:
+                exit_reason, error, output = self._run_program(spec, session)
+            environment = {"versions": backend.versions(), "jail": self.zygote.profile}
+        finally:
+            backend.close()
+        return EpisodeResult(
+            success=backend.succeeded, exit_reason=exit_reason, steps=backend.steps,
+            sim_time=round(backend.sim_time, 6), wall_time=round(time.monotonic() - started, 4),
+            calls=session.counts(), error=error[:MAX_ERROR_CHARS] if error else None, output=output,
+            trace=session.trace, environment=environment,
+        )
+
+    def _run_program(self, spec: EpisodeSpec, session: ApiSession) -> tuple[str, str | None, str]:
+        wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
+        limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5)
+        program = self.zygote.spawn(limits)
+        try:
+            _handshake(program, spec.source)
+            exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
+        except protocol.ProtocolError:
+            exit_reason, error = "crashed", None
+        finally:
+            status = program.kill()
+        if exit_reason == "crashed":
+            exit_reason, error = _classify_death(status, error)
+        return exit_reason, error, program.output.text()
+
+
 def run_episode(spec: EpisodeSpec) -> EpisodeResult:
-    if hashlib.sha256(spec.source.encode()).hexdigest() != spec.sha256:
-        raise IntegrityError("program source does not match its recorded sha256")
-    started = time.monotonic()
-    backend = make_backend(
-        spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras, scene=spec.scene
-    )
-    session = ApiSession(backend, spec.budgets)
-    wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
-    program = launcher.start()
+    """One episode with a zygote of its own (tools and tests; workers keep an EpisodeRunner)."""
+    runner = EpisodeRunner()
     try:
-        _handshake(program, spec.source, wall_seconds)
-        exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
-    except protocol.ProtocolError:
-        exit_reason, error = "crashed", "the program's process did not start"
+        return runner.run(spec)
     finally:
-        status = program.kill()
-        output = program.output.text()
-        environment = {"versions": backend.versions(), "jail": JAIL_PROFILE}
-        backend.close()
-    if exit_reason == "crashed":
-        exit_reason, error = _classify_death(status, error)
-    return EpisodeResult(
-        success=backend.succeeded,
-        exit_reason=exit_reason,
-        steps=backend.steps,
-        sim_time=round(backend.sim_time, 6),
-        wall_time=round(time.monotonic() - started, 4),
-        calls=session.counts(),
-        error=error[:MAX_ERROR_CHARS] if error else None,
-        output=output,
-        trace=session.trace,
-        environment=environment,
-    )
+        runner.close()
 
 
-def _handshake(program: launcher.ProgramProcess, source: str, wall_seconds: float) -> None:
-    """Wait for the interpreter to come up, then hand it the program and its limits."""
-    deadline = time.monotonic() + START_GRACE_SECONDS
+def _handshake(program: ProgramProcess, source: str) -> None:
+    deadline = time.monotonic() + HELLO_SECONDS
     hello = protocol.recv(program.up_fd, max_bytes=64, arrays=False, deadline=deadline)
     if hello.get("op") != "hello":
         raise protocol.ProtocolError("malformed", "no hello from the program's process")
-    limits = {"cpu_seconds": int(wall_seconds) + 5}
-    protocol.send(program.down_fd, {"op": "start", "source": source, "limits": limits}, deadline=deadline)
+    protocol.send(program.down_fd, {"op": "start", "source": source}, deadline=deadline)
 
 
-def _serve(program: launcher.ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
+def _serve(program: ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
     """Answer the program's requests until it exits or the episode ends; returns (exit_reason, error)."""
     while True:
         try:
@@ -117,7 +140,7 @@ def _serve(program: launcher.ProgramProcess, session: ApiSession, deadline: floa
         except EpisodeEnded as ended:
             return ended.reason, None
         try:
-            protocol.send(program.down_fd, reply, deadline=deadline)
+            protocol.send(program.down_fd, reply, deadline=deadline, frames=program.frames)
         except protocol.ProtocolError as exc:
             return _channel_failure(exc)
 
@@ -131,8 +154,12 @@ def _channel_failure(exc: protocol.ProtocolError) -> tuple[str, str | None]:
 
 
 def _classify_death(status: int | None, error: str | None) -> tuple[str, str]:
+    if status == jail.JAIL_SETUP_FAILED:
+        raise jail.JailError("the jail could not be set up for this episode")
     if status is not None and status < 0:
         name = signal.Signals(-status).name
+        if name == "SIGSYS":
+            return "jail_violation", "the program attempted a forbidden system call (killed by seccomp)"
         if name == "SIGXCPU":
             return "cpu_limit", "the program used up its CPU-time limit"
         return "crashed", error or f"the program's process was killed by {name}"

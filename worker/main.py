@@ -14,7 +14,7 @@ import uuid
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
 from server.runs import queue
-from worker.episode import JAIL_PROFILE, EpisodeSpec, run_episode
+from worker.episode import EpisodeRunner, EpisodeSpec
 
 log = logging.getLogger("encore.worker")
 REAP_EVERY_SECONDS = 5.0
@@ -63,6 +63,7 @@ class WorkerLoop:
         self.settings = settings
         self.owner = name or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.factory = make_sessionmaker(make_engine(settings.resolved_database_url()))
+        self.runner = EpisodeRunner()
         self.stopping = threading.Event()
         self.busy = False
         self._last_reap = 0.0
@@ -73,8 +74,14 @@ class WorkerLoop:
             raise Shutdown()
 
     def run(self) -> None:
-        queue.register_worker(self.factory, self.owner, os.getpid(), {"jail": JAIL_PROFILE})
-        log.info("worker %s ready", self.owner)
+        queue.register_worker(self.factory, self.owner, os.getpid(), {"jail": self.runner.profile})
+        log.info("worker %s ready; jail: %s", self.owner, "+".join(self.runner.profile))
+        try:
+            self._loop()
+        finally:
+            self.runner.close()
+
+    def _loop(self) -> None:
         while not self.stopping.is_set():
             self._reap_now_and_then()
             job = queue.claim(self.factory, self.owner, self.settings.lease_seconds)
@@ -94,7 +101,7 @@ class WorkerLoop:
         log.info("episode %s (run %s, seed %s, attempt %s)", job.episode_id, job.run_id, job.seed, job.attempt)
         with LeaseKeeper(self.factory, job, self.settings.lease_seconds) as lease:
             try:
-                result = run_episode(spec_for(job))
+                result = self.runner.run(spec_for(job))
             except Exception:
                 queue.record_infra_failure(self.factory, job, traceback.format_exc(), self.settings.max_attempts)
                 log.exception("episode %s failed in the worker", job.episode_id)

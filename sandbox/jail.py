@@ -1,0 +1,227 @@
+"""The layers that confine a policy program's process, the probe that finds which ones this machine
+offers, and the code that applies them in a freshly forked child before any program byte runs.
+
+Order matters: the child leaves its session and joins its cgroup, enters new namespaces, lowers its
+rlimits, drops to an unprivileged uid, forbids new privileges, applies Landlock, closes every file
+descriptor but its channel, and installs the seccomp filter last. A planned layer that fails makes the
+child exit before the program runs (fail closed).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import resource
+import signal
+import sysconfig
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from sandbox import landlock, seccomp
+
+CLONE_NEWUSER, CLONE_NEWNET, CLONE_NEWIPC = 0x10000000, 0x40000000, 0x08000000
+PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS, PR_SET_DUMPABLE = 1, 38, 4
+NOBODY = 65534
+CGROUP_V1 = Path("/sys/fs/cgroup")
+JAIL_SETUP_FAILED = 71  # the child's exit status when a layer could not be applied
+
+# Every layer, strongest set first in documentation order.
+LAYERS = ("session", "rlimits", "fds", "netns", "ipcns", "userns", "uid", "cgroup", "no_new_privs", "landlock",
+          "seccomp")
+# What a non-root container with Docker's default seccomp profile still offers.
+DEFAULT_MINIMUM = ("session", "rlimits", "fds", "no_new_privs", "landlock", "seccomp")
+
+_libc = ctypes.CDLL(None, use_errno=True)
+
+
+class JailError(Exception):
+    pass
+
+
+@dataclass(frozen=True)
+class Limits:
+    address_space_mib: int = 2048  # beyond what the zygote has already mapped
+    cpu_seconds: int = 120
+    open_files: int = 64
+    tasks: int = 32  # processes and threads (cgroup pids.max)
+    memory_mib: int = 2048  # cgroup memory limit
+
+
+@dataclass
+class Layer:
+    name: str
+    available: bool
+    detail: str = ""
+
+
+@dataclass
+class Plan:
+    """The layers this machine offers, decided once by the zygote's probe."""
+
+    layers: dict[str, Layer] = field(default_factory=dict)
+    landlock_abi: int = 0
+    seccomp_arch: str | None = None
+    cgroup_root: dict[str, Path] = field(default_factory=dict)  # controller -> encore's cgroup directory
+
+    @property
+    def profile(self) -> list[str]:
+        return [name for name in LAYERS if self.layers.get(name) and self.layers[name].available]
+
+    def describe(self) -> str:
+        return "+".join(self.profile)
+
+
+def missing_from(profile: list[str], minimum: list[str] | tuple[str, ...]) -> list[str]:
+    return [layer for layer in minimum if layer not in profile]
+
+
+# --- the probe ------------------------------------------------------------------------------------
+def probe() -> Plan:
+    plan = Plan()
+    root = os.geteuid() == 0
+    add = lambda name, ok, detail="": plan.layers.__setitem__(name, Layer(name, ok, detail))  # noqa: E731
+    add("session", True, "own session and process group; the parent kills the group")
+    add("rlimits", True, "address space, CPU seconds, file size 0, open files, no core dumps")
+    add("fds", True, "every descriptor closed but the channel, frame memory and output")
+    ns_flags = CLONE_NEWNET | CLONE_NEWIPC | (0 if root else CLONE_NEWUSER)
+    ns_ok, ns_detail = _in_child(lambda: _unshare(ns_flags))
+    add("netns", ns_ok, "no network but a downed loopback" if ns_ok else ns_detail)
+    add("ipcns", ns_ok, "private System V IPC and POSIX queues" if ns_ok else ns_detail)
+    add("userns", ns_ok and not root, "unprivileged user namespace" if not root else "not needed as root")
+    add("uid", root, f"runs as uid {NOBODY}" if root else "the worker is not root: the program keeps its uid")
+    plan.cgroup_root = _cgroup_dirs() if root else {}
+    add("cgroup", bool(plan.cgroup_root), ", ".join(f"{k}: {v}" for k, v in plan.cgroup_root.items())
+        or "no writable cgroup v1 pids and memory controllers")
+    add("no_new_privs", True, "PR_SET_NO_NEW_PRIVS")
+    plan.landlock_abi = landlock.abi_version()
+    add("landlock", plan.landlock_abi > 0, f"ABI {plan.landlock_abi}" if plan.landlock_abi else "not in this kernel")
+    plan.seccomp_arch = seccomp.supported_arch()
+    if plan.seccomp_arch:
+        ok, detail = _in_child(lambda: seccomp.install(plan.seccomp_arch))
+        add("seccomp", ok, f"allowlist for {plan.seccomp_arch}" if ok else detail)
+    else:
+        add("seccomp", False, "no system-call table for this architecture")
+    return plan
+
+
+def _in_child(action) -> tuple[bool, str]:
+    """Try something irreversible in a throwaway child; (worked, why not)."""
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(read_end)
+        try:
+            action()
+            os._exit(0)
+        except BaseException as exc:  # report and leave; this child must never return
+            os.write(write_end, str(exc).encode()[:500])
+            os._exit(1)
+    os.close(write_end)
+    detail = os.read(read_end, 500).decode(errors="replace")
+    os.close(read_end)
+    _, status = os.waitpid(pid, 0)
+    return os.waitstatus_to_exitcode(status) == 0, detail
+
+
+def _cgroup_dirs() -> dict[str, Path]:
+    dirs = {}
+    for controller in ("pids", "memory"):
+        base = CGROUP_V1 / controller
+        if not (base / "cgroup.procs").exists():
+            return {}
+        try:
+            (base / "encore").mkdir(exist_ok=True)
+        except OSError:
+            return {}
+        dirs[controller] = base / "encore"
+    return dirs
+
+
+# --- cgroups, managed by the zygote ------------------------------------------------------------------
+def make_cgroup(plan: Plan, name: str, limits: Limits) -> list[Path]:
+    if "cgroup" not in plan.profile:
+        return []
+    made = []
+    for controller, parent in plan.cgroup_root.items():
+        path = parent / name
+        path.mkdir(exist_ok=True)
+        made.append(path)
+    (plan.cgroup_root["pids"] / name / "pids.max").write_text(str(limits.tasks))
+    (plan.cgroup_root["memory"] / name / "memory.limit_in_bytes").write_text(str(limits.memory_mib << 20))
+    return made
+
+
+def remove_cgroup(paths: list[Path]) -> None:
+    for path in paths:
+        try:
+            path.rmdir()
+        except OSError:
+            pass
+
+
+# --- entering the jail, in the child -----------------------------------------------------------------
+def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], readable: list[str]) -> None:
+    profile = set(plan.profile)
+    _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if the zygote dies, so does the program
+    os.setsid()
+    os.chdir("/")
+    for path in cgroups:
+        (path / "cgroup.procs").write_text(str(os.getpid()))
+    if "netns" in profile:
+        _unshare(CLONE_NEWNET | CLONE_NEWIPC | (CLONE_NEWUSER if "userns" in profile else 0))
+    _apply_rlimits(limits)
+    if "uid" in profile:
+        os.setgroups([])
+        os.setresgid(NOBODY, NOBODY, NOBODY)
+        os.setresuid(NOBODY, NOBODY, NOBODY)
+    _prctl(PR_SET_DUMPABLE, 0)  # nobody else of this uid may ptrace or read its memory
+    _prctl(PR_SET_NO_NEW_PRIVS, 1)
+    if "landlock" in profile:
+        landlock.restrict(readable, plan.landlock_abi)
+    _close_all_but(keep_fds)
+    if "seccomp" in profile:
+        seccomp.install(plan.seccomp_arch)
+
+
+def readable_paths(package_dirs: list[str]) -> list[str]:
+    """What Landlock lets the program read: the standard library and the packages it may import.
+    Nothing else: not the repository, not site-packages as a whole (simulator assets live there)."""
+    paths = {sysconfig.get_path("stdlib"), sysconfig.get_path("platstdlib"), *package_dirs}
+    return sorted(p for p in paths if p and os.path.exists(p))
+
+
+def _apply_rlimits(limits: Limits) -> None:
+    mapped = _mapped_bytes()
+    for which, value in (
+        (resource.RLIMIT_CORE, 0),
+        (resource.RLIMIT_FSIZE, 0),
+        (resource.RLIMIT_NOFILE, limits.open_files),
+        (resource.RLIMIT_AS, mapped + (limits.address_space_mib << 20)),
+    ):
+        resource.setrlimit(which, (value, value))
+    resource.setrlimit(resource.RLIMIT_CPU, (limits.cpu_seconds, limits.cpu_seconds + 2))  # SIGXCPU, then SIGKILL
+    if os.geteuid() != 0:
+        resource.setrlimit(resource.RLIMIT_NPROC, (limits.tasks, limits.tasks))
+
+
+def _mapped_bytes() -> int:
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def _close_all_but(keep: list[int]) -> None:
+    low = 0
+    for fd in sorted(set(keep)):
+        os.closerange(low, fd)
+        low = fd + 1
+    os.closerange(low, 1 << 20)
+
+
+def _unshare(flags: int) -> None:
+    if _libc.unshare(flags) != 0:
+        raise OSError(ctypes.get_errno(), f"unshare({flags:#x})")
+
+
+def _prctl(option: int, value: int) -> None:
+    if _libc.prctl(option, value, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), f"prctl({option})")

@@ -1,0 +1,53 @@
+"""What a program may import. The zygote imports all of it before forking, because once the jail is
+on a program cannot open files: an import is then only a lookup in `sys.modules`."""
+
+from __future__ import annotations
+
+import importlib
+
+ALLOWED_IMPORTS = frozenset({
+    "abc", "bisect", "cmath", "collections", "collections.abc", "copy", "dataclasses", "decimal", "enum",
+    "fractions", "functools", "heapq", "itertools", "json", "math", "numbers", "operator", "random", "re",
+    "statistics", "string", "time", "typing",
+    "numpy", "numpy.fft", "numpy.linalg", "numpy.polynomial", "numpy.random",
+    "scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform",
+    "cv2",
+})
+
+# Imported too, so that the runtime and ordinary library calls never need a file once jailed.
+RUNTIME_MODULES = ("encodings.ascii", "encodings.latin_1", "encodings.utf_8", "encodings.idna", "inspect",
+                   "linecache", "traceback", "threading", "sandbox.child")
+
+OPTIONAL = frozenset({"scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform", "cv2"})
+
+
+def preload() -> list[str]:
+    """Import every allowed module that is installed; returns the ones that are."""
+    loaded = []
+    for name in sorted(ALLOWED_IMPORTS) + list(RUNTIME_MODULES):
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            if name not in OPTIONAL:
+                raise
+            continue
+        loaded.append(name)
+    return loaded
+
+
+def package_dirs(modules: list[str]) -> list[str]:
+    """The directories holding the loaded top-level packages (what Landlock may let a program read)."""
+    import os
+    import sys
+
+    dirs = set()
+    for name in {m.split(".")[0] for m in modules}:
+        module = sys.modules.get(name)
+        origin = getattr(module, "__file__", None)
+        if origin and os.path.basename(origin) == "__init__.py":
+            package = os.path.dirname(origin)
+            dirs.add(package)
+            libs = f"{package}.libs"  # wheels vendor their shared libraries next to the package
+            if os.path.isdir(libs):
+                dirs.add(libs)
+    return sorted(dirs)

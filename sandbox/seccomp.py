@@ -1,0 +1,90 @@
+"""A seccomp-BPF allowlist, assembled by hand (no libseccomp needed).
+
+Allowed calls pass; `clone` passes only when it makes a thread (CLONE_THREAD); `clone3` answers ENOSYS
+so that glibc falls back to `clone`; forbidden calls kill the process; anything else fails with EPERM.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import errno
+import platform
+import struct
+
+from sandbox.syscalls import ALLOWED, AUDIT_ARCH, FORBIDDEN, TABLES
+
+# BPF opcodes
+LD_W_ABS = 0x20
+JEQ_K = 0x15
+JGE_K = 0x35
+JSET_K = 0x45
+RET_K = 0x06
+
+RET_KILL_PROCESS = 0x80000000
+RET_ALLOW = 0x7FFF0000
+RET_ERRNO = 0x00050000
+
+OFFSET_NR, OFFSET_ARCH, OFFSET_ARG0 = 0, 4, 16
+X32_SYSCALL_BIT = 0x40000000
+CLONE_THREAD = 0x00010000
+
+PR_SET_NO_NEW_PRIVS = 38
+PR_SET_SECCOMP = 22
+SECCOMP_MODE_FILTER = 2
+
+
+class SockFilter(ctypes.Structure):
+    _fields_ = [("code", ctypes.c_uint16), ("jt", ctypes.c_uint8), ("jf", ctypes.c_uint8), ("k", ctypes.c_uint32)]
+
+
+class SockFprog(ctypes.Structure):
+    _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.POINTER(SockFilter))]
+
+
+def supported_arch() -> str | None:
+    arch = platform.machine()
+    return arch if arch in TABLES else None
+
+
+def assemble(arch: str) -> list[tuple[int, int, int, int]]:
+    table = TABLES[arch]
+    program = [
+        (LD_W_ABS, 0, 0, OFFSET_ARCH),
+        (JEQ_K, 1, 0, AUDIT_ARCH[arch]),
+        (RET_K, 0, 0, RET_KILL_PROCESS),
+        (LD_W_ABS, 0, 0, OFFSET_NR),
+    ]
+    if arch == "x86_64":  # the x32 ABI reuses numbers with a high bit: refuse it outright
+        program += [(JGE_K, 0, 1, X32_SYSCALL_BIT), (RET_K, 0, 0, RET_KILL_PROCESS)]
+    for name in sorted(ALLOWED):
+        if name in table:
+            program += [(JEQ_K, 0, 1, table[name]), (RET_K, 0, 0, RET_ALLOW)]
+    program += [(JEQ_K, 0, 1, table["clone3"]), (RET_K, 0, 0, RET_ERRNO | errno.ENOSYS)]
+    program += [
+        (JEQ_K, 0, 4, table["clone"]),
+        (LD_W_ABS, 0, 0, OFFSET_ARG0),  # low 32 bits of the flags (little-endian)
+        (JSET_K, 0, 1, CLONE_THREAD),
+        (RET_K, 0, 0, RET_ALLOW),
+        (RET_K, 0, 0, RET_KILL_PROCESS),
+    ]
+    for name in sorted(FORBIDDEN):
+        if name in table:
+            program += [(JEQ_K, 0, 1, table[name]), (RET_K, 0, 0, RET_KILL_PROCESS)]
+    program.append((RET_K, 0, 0, RET_ERRNO | errno.EPERM))
+    return program
+
+
+def install(arch: str) -> None:
+    """Install the filter on the calling thread (and so on every thread it creates). Irreversible."""
+    instructions = assemble(arch)
+    filters = (SockFilter * len(instructions))(*[SockFilter(*i) for i in instructions])
+    program = SockFprog(len(instructions), filters)
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS)")
+    if libc.prctl(PR_SET_SECCOMP, SECCOMP_MODE_FILTER, ctypes.byref(program), 0, 0) != 0:
+        raise OSError(ctypes.get_errno(), "prctl(PR_SET_SECCOMP)")
+
+
+def packed_size(arch: str) -> int:
+    return len(assemble(arch)) * struct.calcsize("HBBI")
