@@ -6,13 +6,13 @@ holds no simulator, no database handle and no benchmark path, only the two ends 
 
 from __future__ import annotations
 
-import builtins
 import inspect
 import linecache
 import os
 import sys
 import threading
 import traceback
+import types
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from sandbox.api_spec import CALLS, REQUIRED
 from sandbox.frames import FrameReader
 
 PROGRAM_FILENAME = "policy.py"
+PROGRAM_MODULE = "policy"
 
 
 class ApiError(Exception):
@@ -93,7 +94,10 @@ for _call in CALLS.values():
 def run_program(source: str, api: Api) -> tuple[str, str | None]:
     """Returns (status, traceback): status is returned | raised."""
     linecache.cache[PROGRAM_FILENAME] = (len(source), None, source.splitlines(True), PROGRAM_FILENAME)
-    namespace = {"__name__": "__policy__", "__builtins__": builtins}
+    module = types.ModuleType(PROGRAM_MODULE)
+    module.__file__ = PROGRAM_FILENAME
+    sys.modules[PROGRAM_MODULE] = module  # dataclasses and pickling look classes up by module
+    namespace = module.__dict__
     try:
         exec(compile(source, PROGRAM_FILENAME, "exec"), namespace)
         namespace["run"](api)
@@ -118,7 +122,6 @@ def main(down_fd: int, up_fd: int, frames_fd: int) -> None:
     """Runs in the jailed child, forked from the zygote."""
     protocol.send(up_fd, {"op": "hello"})  # the jail is up; the program's clock starts now
     start = protocol.recv(down_fd, max_bytes=protocol.MAX_REPLY_BYTES, arrays=False)
-    sys.stdout.reconfigure(line_buffering=True)
     channel = Channel(down_fd, up_fd, FrameReader(frames_fd))
     status, error = run_program(start["source"], Api(channel))
     sys.stdout.flush()

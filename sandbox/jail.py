@@ -94,7 +94,7 @@ def probe() -> Plan:
         or "no writable cgroup v1 pids and memory controllers")
     add("no_new_privs", True, "PR_SET_NO_NEW_PRIVS")
     plan.landlock_abi = landlock.abi_version()
-    add("landlock", plan.landlock_abi > 0, f"ABI {plan.landlock_abi}" if plan.landlock_abi else "not in this kernel")
+    add("landlock", plan.landlock_abi > 0, landlock.describe(plan.landlock_abi))
     plan.seccomp_arch = seccomp.supported_arch()
     if plan.seccomp_arch:
         ok, detail = _in_child(lambda: seccomp.install(plan.seccomp_arch))

@@ -35,6 +35,15 @@ def abi_version() -> int:
     return max(int(version), 0)
 
 
+def describe(abi: int) -> str:
+    if abi <= 0:
+        return "not in this kernel"
+    parts = ["read-only interpreter and libraries"]
+    parts += ["TCP denied"] if abi >= 4 else ["TCP not covered (ABI < 4)"]
+    parts += ["signals and abstract sockets scoped"] if abi >= 6 else []
+    return f"ABI {abi}: " + ", ".join(parts)
+
+
 def _fs_rights(abi: int) -> int:
     return FS_RIGHTS_BY_ABI[max(k for k in FS_RIGHTS_BY_ABI if k <= abi)]
 

@@ -33,6 +33,8 @@ BOOTSTRAP = (
 )
 ENVIRONMENT = {
     "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
+    # glibc sizes its malloc arenas by reading /sys on a new thread's first allocation, unless told
+    "MALLOC_ARENA_MAX": "2",
     **{k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")},
 }
 
@@ -108,7 +110,11 @@ class ZygoteClient:
                                         pass_fds=[theirs.fileno()], env=ENVIRONMENT, cwd="/",
                                         stdin=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
-        self.control = ours
+        return self.attach(ours)
+
+    def attach(self, control: socket.socket) -> "ZygoteClient":
+        """Talk to a zygote over `control` (started by start(), or by other means)."""
+        self.control = control
         ready = self._receive(time.monotonic() + READY_TIMEOUT_SECONDS)
         if ready.get("op") != "ready":
             raise JailUnavailable(f"zygote said {ready!r} instead of ready")
@@ -117,7 +123,7 @@ class ZygoteClient:
 
     @property
     def alive(self) -> bool:
-        return self.process is not None and self.process.poll() is None
+        return self.control is not None and (self.process is None or self.process.poll() is None)
 
     def ensure_running(self) -> "ZygoteClient":
         if not self.alive:
@@ -143,6 +149,11 @@ class ZygoteClient:
         finally:
             for fd in (down_r, up_w, out_w):
                 os.close(fd)
+        if reply.get("pid") is None:
+            for fd in (down_w, up_r, out_r):
+                os.close(fd)
+            frames.close()
+            raise JailUnavailable(f"the zygote could not start a jailed child: {reply.get('error')}")
         return ProgramProcess(reply["pid"], down_w, up_r, OutputCollector(out_r), frames, self)
 
     def wait_exit(self, pid: int) -> int | None:

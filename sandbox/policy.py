@@ -8,7 +8,7 @@ import importlib
 ALLOWED_IMPORTS = frozenset({
     "abc", "bisect", "cmath", "collections", "collections.abc", "copy", "dataclasses", "decimal", "enum",
     "fractions", "functools", "heapq", "itertools", "json", "math", "numbers", "operator", "random", "re",
-    "statistics", "string", "time", "typing",
+    "statistics", "string", "threading", "time", "typing",
     "numpy", "numpy.fft", "numpy.linalg", "numpy.polynomial", "numpy.random",
     "scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform",
     "cv2",
@@ -16,7 +16,7 @@ ALLOWED_IMPORTS = frozenset({
 
 # Imported too, so that the runtime and ordinary library calls never need a file once jailed.
 RUNTIME_MODULES = ("encodings.ascii", "encodings.latin_1", "encodings.utf_8", "encodings.idna", "inspect",
-                   "linecache", "traceback", "threading", "sandbox.child")
+                   "linecache", "traceback", "importlib", "sandbox.child")
 
 OPTIONAL = frozenset({"scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform", "cv2"})
 

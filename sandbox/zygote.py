@@ -11,6 +11,8 @@ Control channel (a SEQPACKET socket to the worker), msgpack messages:
 from __future__ import annotations
 
 import ctypes
+import fcntl
+import io
 import os
 import random
 import select
@@ -31,7 +33,7 @@ def _send(control: socket.socket, message: dict) -> None:
 
 
 class Zygote:
-    def __init__(self, control: socket.socket):
+    def __init__(self, control: socket.socket, plan: jail.Plan | None = None):
         self.control = control
         self.children: dict[int, tuple[int, list]] = {}  # pidfd -> (pid, cgroups)
         self.spawned = 0
@@ -40,7 +42,7 @@ class Zygote:
 
         self.np = np
         self.readable = jail.readable_paths(policy.package_dirs(loaded))
-        self.plan = jail.probe()
+        self.plan = plan or jail.probe()
 
     def serve(self) -> None:
         layers = [vars(layer) for layer in self.plan.layers.values()]
@@ -61,8 +63,14 @@ class Zygote:
             return False
         message = msgpack.unpackb(data)
         if message["op"] == "spawn":
-            pid = self._spawn(jail.Limits(**message.get("limits", {})), fds)
-            _send(self.control, {"op": "spawned", "pid": pid})
+            try:
+                pid = self._spawn(jail.Limits(**message.get("limits", {})), fds)
+            except Exception as exc:  # e.g. a cgroup that cannot be made: no child, and say why
+                for fd in fds:
+                    os.close(fd)
+                _send(self.control, {"op": "spawned", "pid": None, "error": f"{type(exc).__name__}: {exc}"})
+            else:
+                _send(self.control, {"op": "spawned", "pid": pid})
         elif message["op"] == "kill":
             self._kill(message["pid"])
         return True
@@ -85,9 +93,12 @@ class Zygote:
             self.control.close()
             for pidfd in self.children:
                 os.close(pidfd)
+            # Lift the channel above the standard descriptors before the output takes over 1 and 2.
+            down, up, output, frames = (fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in (down, up, output, frames))
             os.dup2(output, 1)
             os.dup2(output, 2)
             os.close(output)
+            sys.stdout, sys.stderr = _text_stream(1), _text_stream(2)
             random.seed(0)  # every child starts from the same state, on any worker
             self.np.random.seed(0)
             jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable)
@@ -120,6 +131,11 @@ class Zygote:
             self._kill(pid)
             os.waitpid(pid, 0)
             jail.remove_cgroup(cgroups)
+
+
+def _text_stream(fd: int) -> io.TextIOWrapper:
+    return io.TextIOWrapper(io.FileIO(fd, "w", closefd=False), encoding="utf-8", errors="backslashreplace",
+                            line_buffering=True)
 
 
 def main(control_fd: int) -> None:

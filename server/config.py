@@ -6,8 +6,12 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import Field
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from typing import Annotated
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from sandbox.jail import DEFAULT_MINIMUM
 
 
 class Settings(BaseSettings):
@@ -20,9 +24,23 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=lambda: os.cpu_count() or 1, description="local worker processes")
 
     # Leases: a worker renews its lease while an episode runs; an expired lease is reclaimed.
+    # A worker, its zygote and its programs share one CPU: a request then crosses no CPU boundary
+    # (~10 us a hop instead of ~80 us on these VMs). `encore serve` gives local worker i CPU i mod n.
+    cpu: int | None = None
+
     lease_seconds: float = 60.0
     max_attempts: int = 3
     poll_seconds: float = 0.25
+
+    # Sealed evaluation refuses a jail that lacks any of these layers, unless an admin sets
+    # ENCORE_JAIL_ALLOW_WEAKER=true. Development runs record their profile either way.
+    jail_minimum: Annotated[list[str], NoDecode] = Field(default_factory=lambda: list(DEFAULT_MINIMUM))
+    jail_allow_weaker: bool = False
+
+    @field_validator("jail_minimum", mode="before")
+    @classmethod
+    def _comma_separated(cls, value):
+        return [v.strip() for v in value.split(",") if v.strip()] if isinstance(value, str) else value
 
     def resolved_database_url(self) -> str:
         if self.database_url:

@@ -57,8 +57,9 @@ class WorkerPool:
         }
 
     def _spawn(self, index: int) -> subprocess.Popen:
-        return subprocess.Popen([sys.executable, "-m", "server.cli.main", "worker", "--name", f"local-{index}-{os.getpid()}"],
-                                env=self._environment())
+        command = [sys.executable, "-m", "server.cli.main", "worker", "--name", f"local-{index}-{os.getpid()}",
+                   "--cpu", str(index % (os.cpu_count() or 1))]
+        return subprocess.Popen(command, env=self._environment())
 
     def start(self) -> "WorkerPool":
         self.processes = [self._spawn(i) for i in range(self.count)]

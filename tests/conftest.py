@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import uuid
@@ -130,6 +131,24 @@ def client(settings, sessions):
 
 def auth(key: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {key}"}
+
+
+@pytest.fixture(scope="session")
+def runner():
+    """The worker's episode runner (one zygote, reused across episodes as a worker does)."""
+    from worker.episode import EpisodeRunner
+
+    episode_runner = EpisodeRunner()
+    yield episode_runner
+    episode_runner.close()
+
+
+def episode_spec(source: str, seed: int = 51, **budgets):
+    from worker.episode import EpisodeSpec
+
+    return EpisodeSpec(backend="metaworld", env_name="pick-place-v3", seed=seed, horizon=500,
+                       cameras=["corner", "topview"], source=source,
+                       sha256=hashlib.sha256(source.encode()).hexdigest(), budgets=budgets)
 
 
 @pytest.fixture

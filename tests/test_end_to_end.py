@@ -31,8 +31,9 @@ def encore(*args, env, check=True) -> subprocess.CompletedProcess:
     return result
 
 
-@pytest.fixture(params=["sqlite", "postgresql"])
-def server(request, tmp_path):
+@pytest.fixture(scope="module", params=["sqlite", "postgresql"])
+def server(request, tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp(f"serve-{request.param}")
     env = {**os.environ, "ENCORE_DATA_DIR": str(tmp_path / "data")}
     env.pop("ENCORE_DATABASE_URL", None)
     schema = None
@@ -100,6 +101,21 @@ def test_an_agent_submits_the_example_and_sees_metaworld_judge_it(server):
 
     shown = json.loads(encore("show", "run", str(run["id"]), "--json", env=server).stdout)
     assert shown["successes"] == run["successes"]
+
+
+def test_an_escape_attempt_through_the_api_is_contained_and_reported(server, tmp_path):
+    program = tmp_path / "escape.py"
+    program.write_text("import numpy as np\n\ndef run(api):\n    np.lib.npyio.os.system('touch /tmp/escaped')\n")
+    version = json.loads(encore("submit", str(program), "--cell", PICK_PLACE_CELL, "--json", env=server).stdout)
+    run = json.loads(encore("dev-run", str(version["id"]), "--seeds", "51", "--wait", "--json", env=server).stdout)
+    (episode,) = run["episodes"]
+    assert episode["exit_reason"] == "jail_violation" and episode["success"] is False
+    assert not os.path.exists("/tmp/escaped")
+    refused = tmp_path / "refused.py"
+    refused.write_text("import os\n\ndef run(api):\n    os.system('true')\n    return api.done\n")
+    result = encore("submit", str(refused), "--cell", PICK_PLACE_CELL, env=server, check=False)
+    assert result.returncode == 1 and 'line 1, column 1: import of "os"' in result.stderr
+    assert "line 5, column 12: reading \"done\"" in result.stderr
 
 
 def test_the_cli_reports_bad_input_clearly(server, tmp_path):

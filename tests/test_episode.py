@@ -1,22 +1,22 @@
 """Episodes through the real channel against a real Meta-World scene: outcomes are classified."""
 
-import hashlib
 import textwrap
 
 import pytest
 
-from worker.episode import EpisodeSpec, IntegrityError, run_episode
+from tests.conftest import episode_spec
+from worker.episode import EpisodeSpec, IntegrityError
 
 
-def episode(source: str, seed: int = 51, **budgets):
-    source = textwrap.dedent(source)
-    spec = EpisodeSpec(backend="metaworld", env_name="pick-place-v3", seed=seed, horizon=500,
-                       cameras=["corner", "topview"], source=source,
-                       sha256=hashlib.sha256(source.encode()).hexdigest(), budgets=budgets)
-    return run_episode(spec)
+@pytest.fixture
+def episode(runner):
+    def run(source: str, seed: int = 51, **budgets):
+        return runner.run(episode_spec(textwrap.dedent(source), seed, **budgets))
+
+    return run
 
 
-def test_a_program_that_returns():
+def test_a_program_that_returns(episode):
     result = episode("""
         def run(api):
             print("position", [round(float(v), 3) for v in api.eef()["pos"]])
@@ -31,7 +31,7 @@ def test_a_program_that_returns():
     assert {"seccomp", "landlock", "rlimits"} <= set(result.environment["jail"])
 
 
-def test_the_error_is_the_programs_own_traceback():
+def test_the_error_is_the_programs_own_traceback(episode):
     result = episode("""
         def helper():
             return {}["missing"]
@@ -47,7 +47,7 @@ def test_the_error_is_the_programs_own_traceback():
     assert "sandbox" not in result.error and "worker" not in result.error
 
 
-def test_refused_calls_raise_api_error_in_the_program():
+def test_refused_calls_raise_api_error_in_the_program(episode):
     result = episode("""
         def run(api):
             try:
@@ -60,7 +60,7 @@ def test_refused_calls_raise_api_error_in_the_program():
     assert result.exit_reason == "raised" and "wrist is fixed" in result.error
 
 
-def test_spending_a_budget_ends_the_episode():
+def test_spending_a_budget_ends_the_episode(episode):
     result = episode("""
         def run(api):
             while True:
@@ -71,7 +71,7 @@ def test_spending_a_budget_ends_the_episode():
     assert result.trace[-1]["error"] == "motion budget of 3 spent"
 
 
-def test_the_horizon_ends_the_episode():
+def test_the_horizon_ends_the_episode(episode):
     result = episode("""
         def run(api):
             for i in range(1000):
@@ -81,7 +81,7 @@ def test_the_horizon_ends_the_episode():
     assert result.sim_time == pytest.approx(500 * 0.0125)
 
 
-def test_the_wall_clock_kills_a_busy_program():
+def test_the_wall_clock_kills_a_busy_program(episode):
     result = episode("""
         def run(api):
             while True:
@@ -90,7 +90,7 @@ def test_the_wall_clock_kills_a_busy_program():
     assert result.exit_reason == "wall_clock"
 
 
-def test_a_crashing_interpreter_is_classified():
+def test_a_crashing_interpreter_is_classified(episode):
     result = episode("""
         import numpy as np
         def run(api):
@@ -99,7 +99,7 @@ def test_a_crashing_interpreter_is_classified():
     assert result.exit_reason == "crashed" and "SIGSEGV" in result.error
 
 
-def test_garbage_on_the_channel_is_a_protocol_error():
+def test_garbage_on_the_channel_is_a_protocol_error(episode):
     result = episode("""
         import numpy as np
         def run(api):
@@ -109,7 +109,7 @@ def test_garbage_on_the_channel_is_a_protocol_error():
     assert result.exit_reason == "protocol_error"
 
 
-def test_huge_output_is_truncated_not_stored():
+def test_huge_output_is_truncated_not_stored(episode):
     result = episode("""
         def run(api):
             for _ in range(20000):
@@ -119,14 +119,14 @@ def test_huge_output_is_truncated_not_stored():
     assert len(result.output) < 70_000 and "output truncated" in result.output
 
 
-def test_a_tampered_source_never_runs():
+def test_a_tampered_source_never_runs(runner):
     spec = EpisodeSpec(backend="metaworld", env_name="pick-place-v3", seed=51, horizon=500, cameras=["corner"],
                        source="def run(api): pass\n", sha256="0" * 64)
     with pytest.raises(IntegrityError):
-        run_episode(spec)
+        runner.run(spec)
 
 
-def test_same_program_and_seed_give_the_same_trajectory(example_source):
+def test_same_program_and_seed_give_the_same_trajectory(episode, example_source):
     first, second = episode(example_source, seed=52), episode(example_source, seed=52)
     strip = lambda trace: [{k: v for k, v in t.items() if k != "ms"} for t in trace]  # noqa: E731
     assert strip(first.trace) == strip(second.trace)

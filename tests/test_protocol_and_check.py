@@ -95,3 +95,122 @@ def test_valid_requests_fill_defaults():
 ])
 def test_static_check(source, ok):
     assert check(source).ok is ok
+
+
+def test_large_arrays_travel_through_the_sealed_frame_memory(pipe):
+    from sandbox.frames import FrameReader, FrameWriter
+
+    r, w = pipe
+    writer = FrameWriter(capacity=4 << 20)
+    reader = FrameReader(writer.fd)
+    rgb = np.random.default_rng(0).integers(0, 255, (256, 256, 3), dtype=np.uint8)
+    depth = np.random.default_rng(1).random((256, 256), dtype=np.float32)
+    protocol.send(w, {"ok": {"rgb": rgb, "depth": depth, "K": np.eye(3)}}, frames=writer)
+    raw = os.read(r, 1 << 20)
+    assert len(raw) < 2048  # the pixels did not go through the pipe
+    got = protocol.unpack(raw[4:], arrays=True, frames=reader)["ok"]
+    assert np.array_equal(got["rgb"], rgb) and np.array_equal(got["depth"], depth) and np.array_equal(got["K"], np.eye(3))
+    import mmap
+
+    with pytest.raises(PermissionError):
+        mmap.mmap(writer.fd, 4096, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
+    with pytest.raises(PermissionError):
+        os.write(writer.fd, b"x")
+    writer.close()
+
+
+ALLOWED_CONSTRUCTS = """
+import numpy as np
+from numpy.linalg import norm
+from scipy.spatial.transform import Rotation
+from dataclasses import dataclass
+import threading
+
+PROVENANCE = {"LIFT_M": "measured in development", "GRIP": {"source": "pack", "allowed": True}}
+LIFT_M = 0.1
+
+
+@dataclass
+class Target:
+    xyz: list
+    count: int = 0
+
+
+class Grasp(Target):
+    def __init__(self, xyz):
+        super().__init__(xyz)
+        self._tries = 0
+
+    def __repr__(self):
+        return f"Grasp({self.xyz!r}, {type(self).__name__})"
+
+
+def _helper(table: dict, key: str) -> float:
+    table[key] += 1
+    grasp = Grasp([0, 0, 0])
+    grasp.count += 2
+    height: float = 3.0
+    label = "{} of {}".format(1, 2)
+    match key:
+        case "a":
+            pass
+        case _:
+            pass
+    total = sum(range(10 ** 6))
+    done = total > 0  # a local called `done` is the program's own business
+    return getattr(grasp, "count", 0) + height
+
+
+def run(api):
+    api.eef()
+    if __name__ == "__main__":
+        pass
+"""
+
+
+def test_what_llm_written_code_does_passes():
+    verdict = check(ALLOWED_CONSTRUCTS)
+    assert verdict.ok, [str(v) for v in verdict.violations]
+    assert verdict.provenance == {"LIFT_M": "measured in development", "GRIP": {"source": "pack", "allowed": True}}
+
+
+@pytest.mark.parametrize("line,code", [
+    ("import os", "import"),
+    ("import subprocess", "import"),
+    ("from ctypes import CDLL", "import"),
+    ("from . import sibling", "import"),
+    ("from numpy import *", "import"),
+    ("x = ().__class__.__bases__", "dunder"),
+    ("x = api.__dict__", "dunder"),
+    ("x = __builtins__", "dunder"),
+    ("__import__('os')", "dunder"),
+    ("eval('1')", "dynamic-code"),
+    ("exec('x = 1')", "dynamic-code"),
+    ("compile('1', 'f', 'eval')", "dynamic-code"),
+    ("open('/etc/passwd')", "dynamic-code"),
+    ("getattr(api, name)", "dynamic-attribute"),
+    ("getattr(api, '__class__')", "dunder"),
+    ("if api.done: pass", "success-flag"),
+    ("ok = info.success", "success-flag"),
+    ("ok = obs.is_success", "success-flag"),
+    ("ok = getattr(api, 'terminated')", "success-flag"),
+    ("api.env.sim.data", "simulator"),
+    ("env = api", "simulator"),
+])
+def test_refusals_name_line_and_column(line, code):
+    source = f"def run(api):\n    name = 'x'\n    {line}\n"
+    verdict = check(source)
+    assert not verdict.ok
+    found = [v for v in verdict.violations if v.code == code]
+    assert found, [str(v) for v in verdict.violations]
+    assert found[0].line == 3 and found[0].column >= 5
+
+
+def test_every_violation_is_listed():
+    verdict = check("import os\nimport socket\n\ndef run(api):\n    return api.done\n")
+    assert [(v.code, v.line) for v in verdict.violations] == [("import", 1), ("import", 2), ("success-flag", 5)]
+
+
+def test_provenance_must_be_a_literal():
+    verdict = check("PROVENANCE = dict(a=1)\n\ndef run(api):\n    pass\n")
+    assert [v.code for v in verdict.violations] == ["provenance"]

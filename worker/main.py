@@ -13,6 +13,7 @@ import uuid
 
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
+from sandbox.jail import missing_from
 from server.runs import queue
 from worker.episode import EpisodeRunner, EpisodeSpec
 
@@ -63,7 +64,7 @@ class WorkerLoop:
         self.settings = settings
         self.owner = name or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.factory = make_sessionmaker(make_engine(settings.resolved_database_url()))
-        self.runner = EpisodeRunner()
+        self.runner = EpisodeRunner()  # its zygote starts on first use, after the CPU is pinned
         self.stopping = threading.Event()
         self.busy = False
         self._last_reap = 0.0
@@ -74,6 +75,8 @@ class WorkerLoop:
             raise Shutdown()
 
     def run(self) -> None:
+        if self.settings.cpu is not None:  # before the zygote and any thread start, so they inherit it
+            os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
         queue.register_worker(self.factory, self.owner, os.getpid(), {"jail": self.runner.profile})
         log.info("worker %s ready; jail: %s", self.owner, "+".join(self.runner.profile))
         try:
@@ -99,6 +102,10 @@ class WorkerLoop:
 
     def execute(self, job: queue.Job) -> None:
         log.info("episode %s (run %s, seed %s, attempt %s)", job.episode_id, job.run_id, job.seed, job.attempt)
+        if refusal := self.jail_refusal(job):
+            queue.record_infra_failure(self.factory, job, refusal, self.settings.max_attempts)
+            log.error("episode %s: %s", job.episode_id, refusal)
+            return
         with LeaseKeeper(self.factory, job, self.settings.lease_seconds) as lease:
             try:
                 result = self.runner.run(spec_for(job))
@@ -108,6 +115,14 @@ class WorkerLoop:
                 return
         if lease.lost or not queue.record_result(self.factory, job, result.as_dict()):
             log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
+
+    def jail_refusal(self, job: queue.Job) -> str | None:
+        """Why this worker's jail may not run the job, if it may not."""
+        missing = missing_from(self.runner.profile, self.settings.jail_minimum)
+        if job.kind != "sealed" or not missing or self.settings.jail_allow_weaker:
+            return None
+        return (f"sealed evaluation refused: this worker's jail lacks {', '.join(missing)} "
+                f"(set ENCORE_JAIL_ALLOW_WEAKER=true to accept a weaker jail)")
 
     def _reap_now_and_then(self) -> None:
         if time.monotonic() - self._last_reap > REAP_EVERY_SECONDS:

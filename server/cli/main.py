@@ -17,7 +17,7 @@ DEFAULT_URL = "http://127.0.0.1:8000"
 
 
 def settings_from(args) -> Settings:
-    overrides = {name: getattr(args, name) for name in ("data_dir", "database_url", "host", "port", "workers")
+    overrides = {name: getattr(args, name) for name in ("data_dir", "database_url", "host", "port", "workers", "cpu")
                  if getattr(args, name, None) is not None}
     return Settings(**overrides)
 
@@ -46,6 +46,28 @@ def cmd_migrate(args) -> None:
     settings.ensure_data_dir()
     upgrade(settings.resolved_database_url())
     print(f"database at head: {settings.resolved_database_url()}")
+
+
+def cmd_doctor(args) -> None:
+    from server.doctor import diagnose
+
+    report = diagnose(settings_from(args))
+    if args.json:
+        emit_json(report)
+        return
+    print(f"Jail layers on this machine (the worker runs as uid {report['uid']}):")
+    table([{**layer, "available": "yes" if layer["available"] else "no"} for layer in report["layers"]],
+          ["name", "available", "detail"])
+    print(f"\nprofile:        {'+'.join(report['profile'])}")
+    print(f"sealed minimum: {','.join(report['minimum'])}")
+    if not report["missing"]:
+        print("                met: sealed evaluation will run here")
+    elif report["allow_weaker"]:
+        print(f"                lacks {', '.join(report['missing'])}; allowed by ENCORE_JAIL_ALLOW_WEAKER")
+    else:
+        print(f"                lacks {', '.join(report['missing'])}: sealed evaluation is refused here")
+    print(f"\nrendering:      {report['rendering']}")
+    print("versions:       " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()))
 
 
 # --- client commands ------------------------------------------------------------------------------
@@ -198,8 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_serve)
     p = commands.add_parser("worker", parents=[local], help="run one worker process against the database")
     p.add_argument("--name")
+    p.add_argument("--cpu", type=int, help="pin the worker and its programs to this CPU")
     p.set_defaults(func=cmd_worker)
     commands.add_parser("migrate", parents=[local], help="upgrade the database to the latest schema").set_defaults(func=cmd_migrate)
+    p = commands.add_parser("doctor", help="which jail layers and simulators this machine offers")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_doctor)
 
     keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
     p = keys.add_parser("create", parents=[common, local], help="create a key")

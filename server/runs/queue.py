@@ -30,6 +30,7 @@ class Job:
     attempt: int
     owner: str
     run_id: int
+    kind: str  # dev | sealed
     seed: int
     backend: str
     env_name: str
@@ -79,7 +80,7 @@ def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
         .where(Episode.id == episode_id)
     ).one()
     return Job(
-        episode_id=episode.id, attempt=attempt, owner=owner, run_id=run.id, seed=episode.seed,
+        episode_id=episode.id, attempt=attempt, owner=owner, run_id=run.id, kind=run.kind, seed=episode.seed,
         backend=task.suite.backend, env_name=task.env_name, horizon=task.horizon, cameras=list(task.cameras),
         scene=dict(cell.scene), budgets=dict(cell.budgets), source=version.source, sha256=version.sha256,
     )

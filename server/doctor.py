@@ -1,0 +1,46 @@
+"""`encore doctor`: what this machine offers a worker: jail layers, headless rendering, versions."""
+
+from __future__ import annotations
+
+import os
+
+from sandbox.jail import missing_from
+from sandbox.launcher import ZygoteClient
+from server.config import Settings
+
+
+def diagnose(settings: Settings) -> dict:
+    zygote = ZygoteClient().start()  # the same probe a worker's zygote makes
+    try:
+        profile, layers = zygote.profile, zygote.layers
+    finally:
+        zygote.close()
+    rendering, versions = _simulators()
+    return {
+        "uid": os.geteuid(),
+        "layers": layers,
+        "profile": profile,
+        "minimum": settings.jail_minimum,
+        "missing": missing_from(profile, settings.jail_minimum),
+        "allow_weaker": settings.jail_allow_weaker,
+        "rendering": rendering,
+        "versions": versions,
+    }
+
+
+def _simulators() -> tuple[str, dict]:
+    from worker.backends import make_backend
+
+    try:
+        backend = make_backend("metaworld", "pick-place-v3", 1, horizon=10, cameras=["corner"], scene={})
+    except Exception as exc:  # report, do not crash the diagnosis
+        return f"Meta-World unavailable: {exc}", {}
+    try:
+        frame = backend.capture("corner")
+        rendering = f"ok ({os.environ.get('MUJOCO_GL')}, {frame['rgb'].shape[1]}x{frame['rgb'].shape[0]} RGB-D)"
+    except Exception as exc:
+        rendering = f"failed: {exc}"
+    finally:
+        versions = backend.versions()
+        backend.close()
+    return rendering, versions

@@ -1,0 +1,79 @@
+"""The worker loop against a real database: it runs claimed episodes through its jail, records each
+result once, and refuses sealed episodes when its jail is weaker than the configured minimum."""
+
+import pytest
+
+from server.database import transaction
+from server.programs.service import submit
+from server.runs import queue
+from server.runs.models import Episode, EpisodeState, Run
+from server.runs.service import create_dev_run
+from tests.conftest import PICK_PLACE_CELL
+from tests.test_queue import ADMIN
+from worker.main import WorkerLoop
+
+ESCAPE = "import numpy as np\n\ndef run(api):\n    np.lib.npyio.os.open('/etc/passwd', 0)\n"
+ORDINARY = "def run(api):\n    print(round(api.gripper()['width'], 2))\n"
+
+
+@pytest.fixture
+def worker(settings, runner):
+    loop = WorkerLoop(settings, name="test-worker")
+    loop.runner = runner  # the session's zygote: the worker's own would behave the same, slower to start
+    queue.register_worker(loop.factory, loop.owner, 1, {})
+    return loop
+
+
+def queue_run(sessions, source, seeds, kind="dev") -> int:
+    with transaction(sessions) as session:
+        version, _ = submit(session, ADMIN, PICK_PLACE_CELL, source)
+        if kind == "dev":
+            return create_dev_run(session, ADMIN, version.id, seeds).id
+        # sealed runs are the coordinator's; a row made by hand is all the worker sees of one
+        run = Run(cell_id=PICK_PLACE_CELL, version_id=version.id, kind=kind, seeds=seeds,
+                  episodes=[Episode(seed=s) for s in seeds])
+        session.add(run)
+        session.flush()
+        return run.id
+
+
+def drain(worker) -> int:
+    done = 0
+    while (job := queue.claim(worker.factory, worker.owner, 30)) is not None:
+        worker.execute(job)
+        done += 1
+    return done
+
+
+def episodes(sessions, run_id) -> list[Episode]:
+    with sessions() as session:
+        return list(session.get(Run, run_id).episodes)
+
+
+def test_an_escape_then_an_ordinary_episode(worker, sessions):
+    escape_run = queue_run(sessions, ESCAPE, [51])
+    ordinary_run = queue_run(sessions, ORDINARY, [51, 52])
+    assert drain(worker) == 3
+    (escape,) = episodes(sessions, escape_run)
+    assert (escape.state, escape.exit_reason, escape.success) == (EpisodeState.DONE, "jail_violation", False)
+    assert [(e.exit_reason, e.output) for e in episodes(sessions, ordinary_run)] == [("returned", "0.09\n")] * 2
+    assert "seccomp" in escape.environment["jail"]
+
+
+def test_a_sealed_episode_is_refused_under_a_weaker_jail(worker, sessions):
+    worker.settings = worker.settings.model_copy(update={"jail_minimum": ["seccomp", "gvisor"]})
+    run_id = queue_run(sessions, ORDINARY, [1], kind="sealed")
+    dev_id = queue_run(sessions, ORDINARY, [51])
+    drain(worker)
+    (sealed,) = episodes(sessions, run_id)
+    assert sealed.state == EpisodeState.FAILED and sealed.exit_reason == "infrastructure"
+    assert "lacks gvisor" in sealed.error and sealed.output is None
+    assert episodes(sessions, dev_id)[0].exit_reason == "returned"  # development runs record their profile
+
+
+def test_an_admin_can_accept_a_weaker_jail_explicitly(worker, sessions):
+    worker.settings = worker.settings.model_copy(update={"jail_minimum": ["gvisor"], "jail_allow_weaker": True})
+    run_id = queue_run(sessions, ORDINARY, [1], kind="sealed")
+    drain(worker)
+    (sealed,) = episodes(sessions, run_id)
+    assert sealed.exit_reason == "returned" and "gvisor" not in sealed.environment["jail"]
