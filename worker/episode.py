@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 from sandbox import jail, protocol, static_check
 from sandbox.launcher import ProgramProcess, ZygoteClient
 from worker.backends import EpisodeEnded, make_backend
+from worker.perception import Perception
 from worker.session import ApiSession
 
 DEFAULT_WALL_SECONDS = 300.0
@@ -32,6 +33,7 @@ class EpisodeSpec:
     sha256: str
     budgets: dict = field(default_factory=dict)
     scene: dict = field(default_factory=dict)
+    objects: dict = field(default_factory=dict)  # prompt phrase -> scene names, for the oracle perception
 
 
 @dataclass
@@ -70,7 +72,7 @@ class EpisodeRunner:
         started = time.monotonic()
         backend = make_backend(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
                                scene=spec.scene)
-        session = ApiSession(backend, spec.budgets)
+        session = ApiSession(backend, spec.budgets, Perception(spec.objects))
         try:
             verdict = static_check.check(spec.source)
             if not verdict.ok:  # checked at submission too; a refused program never runs

@@ -10,19 +10,26 @@ import numpy as np
 
 from sandbox.api_spec import CALLS, ArgumentError, validate
 from worker.backends.base import Backend, EpisodeEnded
+from worker.perception import Perception, deproject
 
-DEFAULT_BUDGETS = {"capture": 60, "motion": 400, "perception": 60, "state": 10_000, "log": 1_000}
+DEFAULT_BUDGETS = {"capture": 60, "motion": 400, "perception": 60, "sense": 10_000, "log": 1_000}
 TRACE_ARRAY_ITEMS = 16
 
 
+PRIVATE_FRAME_KEYS = ("segmentation", "labels")  # the oracle's ground truth stays in the worker
+
+
 class ApiSession:
-    def __init__(self, backend: Backend, budgets: dict):
+    def __init__(self, backend: Backend, budgets: dict, perception: Perception):
         self.backend = backend
+        self.perception = perception
         self.limits = {family: int(budgets.get(family, DEFAULT_BUDGETS[family])) for family in DEFAULT_BUDGETS}
         self.by_call: Counter[str] = Counter()
         self.by_family: Counter[str] = Counter()
         self.trace: list[dict] = []
         self.logs: list[str] = []
+        self.frames: dict[str, dict] = {}  # the latest capture of each camera
+        self.last_camera: str | None = None
 
     def serve(self, name: object, args: object) -> dict:
         """The reply for one request; raises EpisodeEnded when the episode is over."""
@@ -52,7 +59,26 @@ class ApiSession:
         if name == "log":
             self.logs.append(kwargs["message"])
             return None
+        if name == "capture":
+            frame = {**self.backend.capture(kwargs["cam"]), "time": round(self.backend.sim_time, 6)}
+            self.frames[frame["cam"]], self.last_camera = frame, frame["cam"]
+            return {k: v for k, v in frame.items() if k not in PRIVATE_FRAME_KEYS}
+        if name == "deproject":
+            return deproject(self._frame(kwargs["cam"]), kwargs["u"], kwargs["v"])
+        if name == "sam3":
+            return self.perception.masks(self._frame(kwargs["cam"]), kwargs["q"])
+        if name == "ground":
+            return self.perception.boxes(self._frame(kwargs["cam"]), kwargs["q"])
+        if name == "vqa":
+            return self.perception.answer(self._frame(kwargs["cam"]), kwargs["q"])
         return getattr(self.backend, name)(**kwargs)
+
+    def _frame(self, cam: str | None) -> dict:
+        cam = cam or self.last_camera
+        if cam not in self.frames:
+            raise ValueError(f"no capture of camera {cam!r} yet: call api.capture() first" if cam
+                             else "no capture yet: call api.capture(cam) first")
+        return self.frames[cam]
 
     def counts(self) -> dict:
         return {"by_call": dict(self.by_call), "by_family": dict(self.by_family), "limits": self.limits}
@@ -75,6 +101,8 @@ class ApiSession:
 def summarize(value):
     """A short, JSON-safe account of a value for the trace: small arrays in full, big ones by shape."""
     if isinstance(value, np.ndarray):
+        if value.dtype == bool:
+            return {"mask": list(value.shape), "pixels": int(value.sum())}
         if value.size <= TRACE_ARRAY_ITEMS:
             return summarize(value.tolist())
         return {"array": list(value.shape), "dtype": str(value.dtype)}

@@ -16,11 +16,14 @@ class EpisodeEnded(Exception):
 class Backend(abc.ABC):
     """A simulated (or real) world behind the policy API, judged by the benchmark's own predicate.
 
-    Subclasses step the simulator only through `_advance`, which counts steps, latches success and
-    ends the episode at the horizon.
+    Units are metres, seconds and radians; poses are in the robot base frame. Subclasses step the
+    simulator only through `_advance`, which counts steps, latches success and ends the episode at
+    the horizon. `capture` also returns a segmentation (never sent to the program) for the oracle
+    perception: `segmentation` holds per-pixel codes and `labels` maps each code to its names.
     """
 
     control_period: float  # seconds per control step
+    arms: tuple[str, ...] = ("right",)
 
     def __init__(self, *, horizon: int, cameras: list[str]):
         self.horizon = horizon
@@ -47,23 +50,41 @@ class Backend(abc.ABC):
         if cam not in self.cameras:
             raise ValueError(f"unknown camera {cam!r}; this task has {', '.join(self.cameras)}")
 
+    def arm_index(self, arm: int | str | None) -> int:
+        if arm is None:
+            return 0
+        if isinstance(arm, int) and 0 <= arm < len(self.arms):
+            return arm
+        if isinstance(arm, str) and arm in self.arms:
+            return self.arms.index(arm)
+        raise ValueError(f"unknown arm {arm!r}; this robot has {', '.join(self.arms)} (or 0..{len(self.arms) - 1})")
+
     @abc.abstractmethod
     def capture(self, cam: str) -> dict: ...
 
     @abc.abstractmethod
-    def eef(self) -> dict: ...
+    def eef(self, arm=None) -> dict: ...
 
     @abc.abstractmethod
-    def tool_rotation(self) -> np.ndarray: ...
+    def tool_rotation(self, arm=None) -> np.ndarray: ...
 
     @abc.abstractmethod
-    def gripper(self) -> dict: ...
+    def gripper(self, arm=None) -> dict: ...
 
     @abc.abstractmethod
-    def move(self, xyz: list[float], R: list[list[float]] | None) -> float: ...
+    def move(self, xyz, R=None, arm=None) -> float: ...
+
+    def move_path(self, pts, R=None, arm=None) -> float:
+        residual = 0.0
+        for point in pts:
+            residual = self.move(point, R, arm)
+        return residual
 
     @abc.abstractmethod
-    def grip(self, w: float) -> float: ...
+    def grip(self, w: float, arm=None) -> float: ...
+
+    @abc.abstractmethod
+    def act(self, action: list[float]) -> None: ...
 
     @abc.abstractmethod
     def versions(self) -> dict: ...

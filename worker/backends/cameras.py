@@ -48,13 +48,34 @@ class CameraRig:
         self.renderer.update_scene(self.data, camera=cam_id)
         depth = self.renderer.render().astype(np.float32)
         self.renderer.disable_depth_rendering()
+        segmentation, labels = self._segment(cam_id)
         return {
             "cam": cam,
             "rgb": rgb,
             "depth": depth,
             "K": self.intrinsics(cam_id),
             "T_base_cam": self.extrinsics(cam_id),
+            "segmentation": segmentation,
+            "labels": labels,
         }
+
+    def _segment(self, cam_id: int) -> tuple[np.ndarray, dict[int, set[str]]]:
+        """Per-pixel codes (object type << 24 | id; -1 for none) and the names each code answers to."""
+        self.renderer.enable_segmentation_rendering()
+        self.renderer.update_scene(self.data, camera=cam_id)
+        ids = self.renderer.render()
+        self.renderer.disable_segmentation_rendering()
+        codes = np.where(ids[..., 1] >= 0, (ids[..., 1].astype(np.int64) << 24) | ids[..., 0], -1)
+        return codes, {int(code): self._names(int(code)) for code in np.unique(codes) if code >= 0}
+
+    def _names(self, code: int) -> set[str]:
+        kind, index = code >> 24, code & 0xFFFFFF
+        if kind == mujoco.mjtObj.mjOBJ_GEOM:
+            body = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_BODY, self.model.geom_bodyid[index])
+            geom = mujoco.mj_id2name(self.model, mujoco.mjtObj.mjOBJ_GEOM, index)
+            return {f"{kind}:{name}" for kind, name in (("geom", geom), ("body", body)) if name}
+        name = mujoco.mj_id2name(self.model, kind, index)
+        return {f"{mujoco.mjtObj(kind).name[6:].lower()}:{name}"} if name else set()
 
     def close(self) -> None:
         self.renderer.close()

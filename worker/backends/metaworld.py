@@ -55,23 +55,27 @@ class MetaWorldBackend(Backend):
         self.check_camera(cam)
         if self._rig is None:
             self._rig = CameraRig(self.model, self.data, base_body="base")
-        return {**self._rig.capture(cam), "time": self.sim_time}
+        return self._rig.capture(cam)
 
-    def eef(self) -> dict:
+    def eef(self, arm=None) -> dict:
+        self.arm_index(arm)
         return {"pos": self.env.tcp_center.copy(), "quat": self.data.body("hand").xquat.copy()}
 
-    def tool_rotation(self) -> np.ndarray:
+    def tool_rotation(self, arm=None) -> np.ndarray:
+        self.arm_index(arm)
         return self.data.body("hand").xmat.reshape(3, 3).copy()
 
     def _jaw_width(self) -> float:
         return float(np.linalg.norm(self.data.body("rightpad").xpos - self.data.body("leftpad").xpos))
 
-    def gripper(self) -> dict:
+    def gripper(self, arm=None) -> dict:
+        self.arm_index(arm)
         squeeze = float(self.data.actuator_force[0]) / ACTUATOR_KP
         return {"width": self._jaw_width(), "effort": float(np.clip(squeeze, 0.0, 1.0))}
 
     # --- acting --------------------------------------------------------------------------------
-    def move(self, xyz, R=None) -> float:
+    def move(self, xyz, R=None, arm=None) -> float:
+        self.arm_index(arm)
         if R is not None and not np.allclose(np.asarray(R), self.tool_rotation(), atol=ROTATION_TOLERANCE):
             raise ValueError("Meta-World's Sawyer wrist is fixed: pass R=None (or the current tool_rotation())")
         target = np.asarray(xyz, dtype=float)
@@ -94,7 +98,8 @@ class MetaWorldBackend(Backend):
             self._advance(lambda: self._step(delta))
         return float(np.linalg.norm(target - self.env.tcp_center))
 
-    def grip(self, w: float) -> float:
+    def grip(self, w: float, arm=None) -> float:
+        self.arm_index(arm)
         # The position servo is too weak to travel quickly to a partial opening, so the jaw is driven
         # at full force towards `w` and then held there by the servo (or squeezes, at either end).
         hold = _jaw_command(w)
@@ -111,6 +116,14 @@ class MetaWorldBackend(Backend):
                 break
         self._grip_command = hold
         return self._jaw_width()
+
+    def act(self, action: list[float]) -> None:
+        """One step of Meta-World's own action: mocap dx, dy, dz (1.0 = 1 cm) and gripper effort."""
+        if len(action) != 4:
+            raise ValueError("Meta-World's action is [dx, dy, dz, grip] (4 numbers, each in -1..1)")
+        action = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        self._grip_command = float(action[3])
+        self._advance(lambda: self._step(action[:3]))
 
     def _step(self, delta: np.ndarray) -> bool:
         action = np.append(delta, self._grip_command).astype(np.float32)
