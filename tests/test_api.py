@@ -87,7 +87,8 @@ def test_tasks_and_brief(client, keys):
     brief = client.get(f"{API}/cells/{PICK_PLACE_CELL}/brief", headers=auth(keys["agent"])).json()
     assert brief["dev_seeds"] == [51, 65]
     assert brief["intent"] == "Pick up the puck and place it at the goal."
-    for needle in ("api.capture(cam)", "api.move(xyz, R=None)", "motion: 400", "51-65", "wrist orientation is fixed"):
+    for needle in ("api.capture(cam)", "api.move(xyz, R=None, arm=None)", "motion: 400", "51-65",
+                   "wrist orientation is fixed", "are oracles", "'puck'"):
         assert needle in brief["text"]
     assert "1-50" not in brief["text"]  # the sealed band is not the agent's business
 

@@ -69,5 +69,26 @@ def test_the_same_seed_gives_the_same_scene_and_another_seed_another():
 def test_unknown_tasks_and_overrides_are_refused():
     with pytest.raises(ValueError, match="unknown Meta-World task"):
         MetaWorldBackend("fly-v3", 51, horizon=500, cameras=[], scene={})
-    with pytest.raises(ValueError, match="no scene overrides"):
-        MetaWorldBackend("pick-place-v3", 51, horizon=500, cameras=[], scene={"layout": "pos"})
+    with pytest.raises(ValueError, match="scene overrides are"):
+        MetaWorldBackend("pick-place-v3", 51, horizon=500, cameras=[], scene={"layout": "sideways"})
+    with pytest.raises(ValueError, match="unknown arm"):
+        MetaWorldBackend("pick-place-v3", 51, horizon=500, cameras=[], scene={}).eef("left")
+
+
+@pytest.mark.parametrize("task", ["pick-place-v3", "drawer-open-v3", "button-press-topdown-v3"])
+def test_the_pos_axis_puts_the_object_outside_its_stock_range(task):
+    for seed in (51, 52, 53):
+        b = MetaWorldBackend(task, seed, horizon=500, cameras=[], scene={"layout": "pos"})
+        low, high = b.env._random_reset_space.low[0], b.env._random_reset_space.high[0]
+        assert not low <= b.env._last_rand_vec[0] <= high
+        assert abs(b.env._last_rand_vec[0]) < 0.4  # still on the table, within reach
+        b.close()
+
+
+def test_act_takes_metaworlds_own_action(backend):
+    start = backend.eef()["pos"]
+    for _ in range(10):
+        backend.act([1.0, 0.0, 0.0, -1.0])
+    assert backend.eef()["pos"][0] - start[0] > 0.05 and backend.steps == 10
+    with pytest.raises(ValueError, match="4 numbers"):
+        backend.act([1.0, 0.0])

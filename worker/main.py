@@ -55,7 +55,7 @@ class LeaseKeeper:
 def spec_for(job: queue.Job) -> EpisodeSpec:
     return EpisodeSpec(
         backend=job.backend, env_name=job.env_name, seed=job.seed, horizon=job.horizon, cameras=job.cameras,
-        source=job.source, sha256=job.sha256, budgets=job.budgets, scene=job.scene,
+        source=job.source, sha256=job.sha256, budgets=job.budgets, scene=job.scene, objects=job.objects,
     )
 
 

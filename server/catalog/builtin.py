@@ -1,4 +1,9 @@
-"""The built-in benchmark: suites, tasks and the cells generated from them (task x axis x arm)."""
+"""The built-in benchmark: suites, tasks, and the cells generated from them (task x axis x arm).
+
+Axes in the manner of LIBERO-PRO: `stock`; `pos`, the task's objects relocated outside the range its
+demonstrations come from; `task`, a re-authored sentence with another rewarded end state in the same
+scene. Neither perturbed axis has demonstrations of its own: its cells get the stock task's.
+"""
 
 from __future__ import annotations
 
@@ -9,11 +14,17 @@ SEALED_BAND = (1, 50)
 ARMS = ("k0", "k1", "k3")
 DEFAULT_BUDGETS = {"capture": 60, "motion": 400, "perception": 60, "log": 1000, "wall_seconds": 120}
 
+ORACLE_NOTE = (
+    "In simulation sam3() and ground() are oracles: they read the renderer's segmentation and match the "
+    "prompt against the scene's object names: {names}. vqa() needs a vision model on the worker and "
+    "otherwise raises ApiError('vqa is unavailable ...')."
+)
 METAWORLD_NOTES = (
     "Meta-World (Sawyer arm). The robot base frame is the world frame: x to the robot's right, y away "
     "from the robot across the table, z up; the tabletop is at z = 0. The wrist orientation is fixed: "
     "move() accepts R=None (or the current tool_rotation()) and refuses any other rotation. One control "
-    "step is 12.5 ms. The jaw opens to about 0.094 m."
+    "step is 12.5 ms. The jaw opens to about 0.094 m. act(action) takes Meta-World's own action "
+    "[dx, dy, dz, grip], each in -1..1 (1.0 moves the hand's target 1 cm; grip > 0 closes)."
 )
 METAWORLD_CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
 
@@ -27,6 +38,16 @@ class SuiteDef:
 
 
 @dataclass(frozen=True)
+class Axis:
+    intent: str | None = None  # the re-authored sentence (task axis)
+    env_name: str | None = None  # the rewarded task, if not the task's own
+    scene: dict = field(default_factory=dict)  # backend overrides (pos axis)
+
+
+STOCK, POS = Axis(), Axis(scene={"layout": "pos"})
+
+
+@dataclass(frozen=True)
 class TaskDef:
     id: str
     suite_id: str
@@ -35,7 +56,8 @@ class TaskDef:
     horizon: int
     cameras: list[str]
     notes: str
-    axes: tuple[str, ...] = ("stock",)
+    objects: dict[str, list[str]]
+    axes: dict[str, Axis] = field(default_factory=lambda: {"stock": STOCK, "pos": POS})
     budgets: dict = field(default_factory=lambda: dict(DEFAULT_BUDGETS))
 
 
@@ -44,16 +66,30 @@ SUITES = [
 ]
 
 
-def _metaworld(name: str, intent: str) -> TaskDef:
-    return TaskDef(f"mw.{name}", "metaworld", f"{name}-v3", intent, 500, METAWORLD_CAMERAS, METAWORLD_NOTES)
+def _metaworld(name: str, intent: str, objects: dict, task_axis: Axis | None = None) -> TaskDef:
+    axes = {"stock": STOCK, "pos": POS} | ({"task": task_axis} if task_axis else {})
+    return TaskDef(f"mw.{name}", "metaworld", f"{name}-v3", intent, 500, METAWORLD_CAMERAS, METAWORLD_NOTES,
+                   objects, axes)
 
 
 TASKS = [
-    _metaworld("pick-place", "Pick up the puck and place it at the goal."),
-    _metaworld("drawer-open", "Open the drawer."),
-    _metaworld("button-press-topdown", "Press the button from the top."),
-    _metaworld("door-open", "Open the door."),
-    _metaworld("assembly", "Pick up the ring and place it onto the peg."),
+    _metaworld("pick-place", "Pick up the puck and place it at the goal.",
+               {"puck": ["geom:objGeom"], "goal": ["site:goal"]}),
+    _metaworld("drawer-open", "Open the drawer.",
+               {"drawer handle": ["geom:objGeom"], "drawer": ["body:drawer_link"], "cabinet": ["body:drawercase_link"]},
+               Axis("Close the drawer.", "drawer-close-v3")),
+    _metaworld("drawer-close", "Close the drawer.",
+               {"drawer handle": ["geom:objGeom"], "drawer": ["body:drawer_link"], "cabinet": ["body:drawercase_link"]},
+               Axis("Open the drawer.", "drawer-open-v3")),
+    _metaworld("door-open", "Open the door.",
+               {"door": ["body:door_link"], "door lock": ["body:doorlockB"], "goal": ["site:goal"]},
+               Axis("Close the door.", "door-close-v3")),
+    _metaworld("button-press-topdown", "Press the button from the top.",
+               {"button": ["body:button", "geom:btnGeom"], "button box": ["body:buttonbox"]}),
+    _metaworld("assembly", "Pick up the ring and place it onto the peg.",
+               {"ring": ["body:asmbly_peg"], "ring handle": ["geom:WrenchHandle"], "peg": ["body:peg"]}),
+    _metaworld("peg-insert-side", "Insert the peg into the hole from the side.",
+               {"peg": ["body:peg", "geom:peg"], "hole": ["site:hole"]}),
 ]
 
 
@@ -65,9 +101,11 @@ class CellDef:
     arm: str
     intent: str
     budgets: dict
+    env_name: str | None
+    scene: dict
+    demo_tasks: list[str]
     dev_band: tuple[int, int] = DEV_BAND
     sealed_band: tuple[int, int] = SEALED_BAND
-    scene: dict = field(default_factory=dict)
 
 
 def cell_id(task_id: str, axis: str, arm: str) -> str:
@@ -76,8 +114,13 @@ def cell_id(task_id: str, axis: str, arm: str) -> str:
 
 def cells() -> list[CellDef]:
     return [
-        CellDef(cell_id(task.id, axis, arm), task.id, axis, arm, task.intent, dict(task.budgets))
+        CellDef(cell_id(task.id, name, arm), task.id, name, arm, axis.intent or task.intent, dict(task.budgets),
+                axis.env_name, dict(axis.scene), [] if arm == "k0" else [task.id])
         for task in TASKS
-        for axis in task.axes
+        for name, axis in task.axes.items()
         for arm in ARMS
     ]
+
+
+def task_notes(task: TaskDef) -> str:
+    return f"{task.notes}\n{ORACLE_NOTE.format(names=', '.join(repr(n) for n in task.objects))}"

@@ -31,6 +31,7 @@ class Task(Base):
     horizon: Mapped[int]  # simulation (control) steps
     cameras: Mapped[list] = mapped_column(JSONDoc)
     notes: Mapped[str] = mapped_column(Text, default="")  # backend facts every brief states
+    objects: Mapped[dict] = mapped_column(JSONDoc, default=dict)  # prompt phrase -> scene names (oracle)
 
     suite: Mapped[Suite] = relationship(lazy="joined")
 
@@ -46,6 +47,8 @@ class Cell(Base):
     arm: Mapped[str] = mapped_column(String(16))  # k0 | k1 | k3 | images | raw
     intent: Mapped[str] = mapped_column(Text)  # the sentence this cell's agent is given
     scene: Mapped[dict] = mapped_column(JSONDoc, default=dict)  # backend overrides for the axis
+    env_name: Mapped[str | None] = mapped_column(String(128))  # the rewarded task, where the axis changes it
+    demo_tasks: Mapped[list] = mapped_column(JSONDoc, default=list)  # tasks whose demonstrations it gets
     dev_seed_lo: Mapped[int]
     dev_seed_hi: Mapped[int]
     sealed_seed_lo: Mapped[int]

@@ -14,14 +14,14 @@ def sync_builtin(session: Session) -> None:
     for s in builtin.SUITES:
         session.merge(Suite(id=s.id, name=s.name, backend=s.backend, description=s.description))
     for t in builtin.TASKS:
-        session.merge(Task(id=t.id, suite_id=t.suite_id, env_name=t.env_name, intent=t.intent,
-                           horizon=t.horizon, cameras=t.cameras, notes=t.notes))
+        session.merge(Task(id=t.id, suite_id=t.suite_id, env_name=t.env_name, intent=t.intent, horizon=t.horizon,
+                           cameras=t.cameras, notes=builtin.task_notes(t), objects=t.objects))
     session.flush()
     for c in builtin.cells():
         _check_bands(c.id, c.dev_band, c.sealed_band)
         cell = session.get(Cell, c.id) or Cell(id=c.id)
         cell.task_id, cell.axis, cell.arm, cell.intent = c.task_id, c.axis, c.arm, c.intent
-        cell.scene, cell.budgets = c.scene, c.budgets
+        cell.scene, cell.budgets, cell.env_name, cell.demo_tasks = c.scene, c.budgets, c.env_name, c.demo_tasks
         cell.dev_seed_lo, cell.dev_seed_hi = c.dev_band
         cell.sealed_seed_lo, cell.sealed_seed_hi = c.sealed_band
         session.add(cell)

@@ -37,6 +37,7 @@ class Job:
     horizon: int
     cameras: list
     scene: dict
+    objects: dict
     budgets: dict
     source: str
     sha256: str
@@ -81,8 +82,9 @@ def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
     ).one()
     return Job(
         episode_id=episode.id, attempt=attempt, owner=owner, run_id=run.id, kind=run.kind, seed=episode.seed,
-        backend=task.suite.backend, env_name=task.env_name, horizon=task.horizon, cameras=list(task.cameras),
-        scene=dict(cell.scene), budgets=dict(cell.budgets), source=version.source, sha256=version.sha256,
+        backend=task.suite.backend, env_name=cell.env_name or task.env_name, horizon=task.horizon,
+        cameras=list(task.cameras), scene=dict(cell.scene), objects=dict(task.objects), budgets=dict(cell.budgets),
+        source=version.source, sha256=version.sha256,
     )
 
 

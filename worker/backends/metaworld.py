@@ -25,6 +25,7 @@ GRIP_TOLERANCE_M = 0.002
 SAG_GAIN = 0.1
 SAG_WINDOW_M = 0.01
 ROTATION_TOLERANCE = 1e-2
+POS_MARGIN_M = 0.08  # how far past the stock range the Pos axis puts the object
 
 # The jaw: two slide joints driven by position actuators (kp 400) whose targets are +a and -a.
 JAW_OPEN_M = 0.0943  # pad-to-pad distance, measured on 3.1.1
@@ -37,12 +38,15 @@ class MetaWorldBackend(Backend):
     control_period = 0.0125  # 5 substeps of 2.5 ms
 
     def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
-        if scene:
-            raise ValueError(f"Meta-World backend has no scene overrides yet: {sorted(scene)}")
+        unknown = set(scene) - {"layout"}
+        if unknown or scene.get("layout", "stock") not in ("stock", "pos"):
+            raise ValueError(f"Meta-World scene overrides are {{'layout': 'stock' | 'pos'}}, not {scene}")
         key = f"{env_name}-goal-observable"
         if key not in ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE:
             raise ValueError(f"unknown Meta-World task {env_name!r}")
         self.env = ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[key](seed=seed)  # one frozen layout per seed
+        if scene.get("layout") == "pos":
+            _relocate_object(self.env)
         self.env.reset()
         super().__init__(horizon=min(horizon, self.env.max_path_length), cameras=cameras)
         self.model, self.data = self.env.model, self.env.data
@@ -142,6 +146,16 @@ class MetaWorldBackend(Backend):
         if self._rig is not None:
             self._rig.close()
         self.env.close()
+
+
+def _relocate_object(env) -> None:
+    """The Pos axis: move the task's object (the first three numbers of the layout) along x to just
+    outside the range its stock layouts, and so its demonstrations, come from."""
+    low, high = env._random_reset_space.low, env._random_reset_space.high
+    layout = env._last_rand_vec.copy()
+    centre, width = (low[0] + high[0]) / 2, high[0] - low[0]
+    layout[0] += (1.0 if layout[0] <= centre else -1.0) * (width + POS_MARGIN_M)
+    env._last_rand_vec = layout
 
 
 def _jaw_command(width: float) -> float:
