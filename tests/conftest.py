@@ -8,7 +8,7 @@ import shutil
 import uuid
 from pathlib import Path
 
-import worker.backends  # noqa: F401  (chooses headless rendering before any test imports mujoco)
+import worker  # noqa: F401  (chooses headless rendering before any test imports mujoco)
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import text

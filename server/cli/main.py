@@ -70,6 +70,25 @@ def cmd_doctor(args) -> None:
     print("versions:       " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()))
 
 
+def cmd_demos_record(args) -> None:
+    import warnings
+
+    from worker.demos.record import record
+
+    warnings.filterwarnings("ignore", module="metaworld")
+    try:
+        episodes = record(args.task, args.n, Path(args.output), first_seed=args.first_seed,
+                          image_size=args.image_size)
+    except (ValueError, RuntimeError) as exc:
+        raise CliError(str(exc)) from None
+    summary = {"file": args.output, "task": args.task, "demos": [{"seed": e.seed, "steps": len(e)} for e in episodes]}
+    if args.json:
+        emit_json(summary)
+    else:
+        print(f"wrote {len(episodes)} demonstrations of {args.task} to {args.output}: "
+              + ", ".join(f"seed {e.seed} ({len(e)} steps)" for e in episodes))
+
+
 # --- client commands ------------------------------------------------------------------------------
 def cmd_keys_create(args) -> None:
     if args.offline:
@@ -226,6 +245,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("doctor", help="which jail layers and simulators this machine offers")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_doctor)
+
+    demos = commands.add_parser("demos", help="demonstrations").add_subparsers(dest="demos_command", required=True)
+    p = demos.add_parser("record", help="record scripted demonstrations of a built-in task (HDF5, robomimic layout)")
+    p.add_argument("task", help="a built-in task id, e.g. mw.pick-place")
+    p.add_argument("-n", type=int, default=3, help="how many demonstrations")
+    p.add_argument("-o", "--output", required=True, help="the HDF5 file to write")
+    p.add_argument("--first-seed", type=int, default=1000, help="demonstrations use seeds from here on")
+    p.add_argument("--image-size", type=int, default=128)
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_demos_record)
 
     keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
     p = keys.add_parser("create", parents=[common, local], help="create a key")

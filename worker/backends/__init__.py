@@ -2,12 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
-# Headless rendering on the CPU; must be chosen before mujoco is first imported.
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
-
 from worker.backends.base import Backend, EpisodeEnded
 
 

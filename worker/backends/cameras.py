@@ -40,6 +40,10 @@ class CameraRig:
         world_cam[:3, 3] = self.data.cam_xpos[cam_id]
         return self.base_from_world() @ world_cam
 
+    def rgb(self, cam: str) -> np.ndarray:
+        self.renderer.update_scene(self.data, camera=self.model.camera(cam).id)
+        return self.renderer.render().copy()
+
     def capture(self, cam: str) -> dict:
         cam_id = self.model.camera(cam).id
         self.renderer.update_scene(self.data, camera=cam_id)

@@ -1,0 +1,73 @@
+"""Writing demonstrations in the robomimic / LIBERO HDF5 layout.
+
+    data                attrs: env_args (JSON: env_name, env_type, env_kwargs), total, env, problem_info
+      demo_0            attrs: num_samples, model_file (MJCF), seed
+        actions         (T, A)
+        states          (T, 1 + nq + nv): time, qpos, qvel (robosuite's flattened MjSimState)
+        rewards, dones  (T,)
+        obs/<key>       robot0_eef_pos, robot0_eef_quat, robot0_gripper_qpos, robot0_joint_pos,
+                        <camera>_image (T, H, W, 3) uint8, OpenGL-flipped (row 0 at the bottom) as
+                        robosuite writes them
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+ENV_TYPES = {"robosuite": 1, "metaworld": 100}  # robomimic's EnvType numbers; 100 is ours for Meta-World
+
+
+@dataclass
+class Episode:
+    """One demonstration, step by step."""
+
+    model_file: str
+    seed: int
+    actions: list = field(default_factory=list)
+    states: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    obs: dict[str, list] = field(default_factory=dict)
+    success: bool = False
+
+    def add(self, *, action, state, reward: float, obs: dict[str, np.ndarray]) -> None:
+        self.actions.append(np.asarray(action, dtype=np.float64))
+        self.states.append(np.asarray(state, dtype=np.float64))
+        self.rewards.append(float(reward))
+        for key, value in obs.items():
+            self.obs.setdefault(key, []).append(value)
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+
+def write(path: Path, *, backend: str, env_name: str, env_kwargs: dict, instruction: str,
+          episodes: list[Episode]) -> None:
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": env_name, "env_type": ENV_TYPES[backend],
+                                             "env_kwargs": env_kwargs})
+        data.attrs["env"] = env_name
+        data.attrs["problem_info"] = json.dumps({"language_instruction": instruction, "backend": backend})
+        data.attrs["total"] = sum(len(e) for e in episodes)
+        for index, episode in enumerate(episodes):
+            group = data.create_group(f"demo_{index}")
+            group.attrs["num_samples"] = len(episode)
+            group.attrs["model_file"] = episode.model_file
+            group.attrs["seed"] = episode.seed
+            group.create_dataset("actions", data=np.stack(episode.actions))
+            group.create_dataset("states", data=np.stack(episode.states))
+            group.create_dataset("rewards", data=np.asarray(episode.rewards))
+            dones = np.zeros(len(episode), dtype=np.int64)
+            dones[-1] = int(episode.success)
+            group.create_dataset("dones", data=dones)
+            obs = group.create_group("obs")
+            for key, values in episode.obs.items():
+                array = np.stack(values)
+                options = {"compression": "gzip", "compression_opts": 4, "chunks": (1, *array.shape[1:])} \
+                    if key.endswith("_image") else {}
+                obs.create_dataset(key, data=array, **options)
