@@ -70,7 +70,10 @@ def test_a_silent_peer_times_out(pipe):
     ("move", [[0, 0, 0], [[1, 0, 0]]], "3x3"),
     ("grip", [True], "finite number"),
     ("capture", ["x" * 1000], "short string"),
-    ("eef", [1], "takes 0 arguments"),
+    ("eef", [1, 2], "takes 1 arguments"),
+    ("eef", [True], "arm index or name"),
+    ("move_path", [[]], "1 to 100 points"),
+    ("act", [[0] * 40], "at most 32"),
     ("eef", "nope", "must be a list"),
 ])
 def test_requests_are_validated(name, args, message):
@@ -80,7 +83,7 @@ def test_requests_are_validated(name, args, message):
 
 def test_valid_requests_fill_defaults():
     call, kwargs = validate("move", [[0.1, 0.2, 0.3]])
-    assert call.family == "motion" and kwargs == {"xyz": [0.1, 0.2, 0.3], "R": None}
+    assert call.family == "motion" and kwargs == {"xyz": [0.1, 0.2, 0.3], "R": None, "arm": None}
 
 
 @pytest.mark.parametrize("source,ok", [

@@ -48,6 +48,7 @@ class EpisodeResult:
     output: str
     trace: list
     environment: dict
+    timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, harness
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -73,6 +74,7 @@ class EpisodeRunner:
         backend = make_backend(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
                                scene=spec.scene)
         session = ApiSession(backend, spec.budgets, Perception(spec.objects))
+        session.setup_seconds = time.monotonic() - started  # building the world
         try:
             verdict = static_check.check(spec.source)
             if not verdict.ok:  # checked at submission too; a refused program never runs
@@ -82,19 +84,25 @@ class EpisodeRunner:
             environment = {"versions": backend.versions(), "jail": self.zygote.profile}
         finally:
             backend.close()
+        wall = time.monotonic() - started
+        timing = {"setup": session.setup_seconds, "physics": backend.physics_seconds,
+                  "rendering": session.rendering_seconds, "program": session.program_seconds}
+        timing["harness"] = max(wall - sum(timing.values()), 0.0)
         return EpisodeResult(
             success=backend.succeeded, exit_reason=exit_reason, steps=backend.steps,
-            sim_time=round(backend.sim_time, 6), wall_time=round(time.monotonic() - started, 4),
+            sim_time=round(backend.sim_time, 6), wall_time=round(wall, 4),
             calls=session.counts(), error=error[:MAX_ERROR_CHARS] if error else None, output=output,
-            trace=session.trace, environment=environment,
+            trace=session.trace, environment=environment, timing={k: round(v, 4) for k, v in timing.items()},
         )
 
     def _run_program(self, spec: EpisodeSpec, session: ApiSession) -> tuple[str, str | None, str]:
         wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
         limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5)
+        spawning = time.monotonic()
         program = self.zygote.spawn(limits)
         try:
             _handshake(program, spec.source)
+            session.setup_seconds += time.monotonic() - spawning
             exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
         except protocol.ProtocolError:
             exit_reason, error = "crashed", None
@@ -125,26 +133,37 @@ def _handshake(program: ProgramProcess, source: str) -> None:
 def _serve(program: ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
     """Answer the program's requests until it exits or the episode ends; returns (exit_reason, error)."""
     while True:
+        waiting = time.perf_counter()
         try:
             message = protocol.recv(program.up_fd, max_bytes=protocol.MAX_REQUEST_BYTES, arrays=False,
                                     deadline=deadline)
         except protocol.ProtocolError as exc:
             return _channel_failure(exc)
-        op = message.get("op")
-        if op == "exit":
-            if message.get("status") == "raised":
-                return "raised", str(message.get("error") or "")
-            return "returned", None
-        if op != "call":
-            return "protocol_error", f"unexpected message op {str(op)[:40]!r}"
-        try:
-            reply = session.serve(message.get("name"), message.get("args"))
-        except EpisodeEnded as ended:
-            return ended.reason, None
-        try:
-            protocol.send(program.down_fd, reply, deadline=deadline, frames=program.frames)
-        except protocol.ProtocolError as exc:
-            return _channel_failure(exc)
+        finally:
+            session.program_seconds += time.perf_counter() - waiting
+        outcome = _answer(program, session, message, deadline)
+        if outcome is not None:
+            return outcome
+
+
+def _answer(program: ProgramProcess, session: ApiSession, message: dict, deadline: float):
+    """Serve one message; returns (exit_reason, error) when the episode is over, else None."""
+    op = message.get("op")
+    if op == "exit":
+        if message.get("status") == "raised":
+            return "raised", str(message.get("error") or "")
+        return "returned", None
+    if op != "call":
+        return "protocol_error", f"unexpected message op {str(op)[:40]!r}"
+    try:
+        reply = session.serve(message.get("name"), message.get("args"))
+    except EpisodeEnded as ended:
+        return ended.reason, None
+    try:
+        protocol.send(program.down_fd, reply, deadline=deadline, frames=program.frames)
+    except protocol.ProtocolError as exc:
+        return _channel_failure(exc)
+    return None
 
 
 def _channel_failure(exc: protocol.ProtocolError) -> tuple[str, str | None]:

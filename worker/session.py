@@ -30,6 +30,9 @@ class ApiSession:
         self.logs: list[str] = []
         self.frames: dict[str, dict] = {}  # the latest capture of each camera
         self.last_camera: str | None = None
+        self.setup_seconds = 0.0  # building the world, starting the program
+        self.rendering_seconds = 0.0  # inside capture()
+        self.program_seconds = 0.0  # waiting for the program's next request
 
     def serve(self, name: object, args: object) -> dict:
         """The reply for one request; raises EpisodeEnded when the episode is over."""
@@ -60,7 +63,9 @@ class ApiSession:
             self.logs.append(kwargs["message"])
             return None
         if name == "capture":
+            started = time.perf_counter()
             frame = {**self.backend.capture(kwargs["cam"]), "time": round(self.backend.sim_time, 6)}
+            self.rendering_seconds += time.perf_counter() - started
             self.frames[frame["cam"]], self.last_camera = frame, frame["cam"]
             return {k: v for k, v in frame.items() if k not in PRIVATE_FRAME_KEYS}
         if name == "deproject":

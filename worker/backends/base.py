@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import abc
+import time
 
 import numpy as np
 
@@ -30,6 +31,7 @@ class Backend(abc.ABC):
         self.cameras = list(cameras)
         self.steps = 0
         self.succeeded = False
+        self.physics_seconds = 0.0
 
     @property
     def sim_time(self) -> float:
@@ -38,7 +40,9 @@ class Backend(abc.ABC):
     def _advance(self, step_once) -> None:
         if self.steps >= self.horizon:
             raise EpisodeEnded("horizon")
+        started = time.perf_counter()
         success = step_once()
+        self.physics_seconds += time.perf_counter() - started
         self.steps += 1
         if success:
             self.succeeded = True

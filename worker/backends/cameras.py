@@ -7,18 +7,17 @@ import math
 import mujoco
 import numpy as np
 
+from worker.backends.render import OffscreenRenderer
+
 # MuJoCo cameras look down -z with y up; the API reports OpenCV axes (x right, y down, z forward).
 MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 
 
 class CameraRig:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, *, base_body: str | None, size: int = 256):
-        model.vis.quality.offsamples = 0  # read when the GL context is made: no multisampling
         self.model, self.data, self.size = model, data, size
         self.base_body = base_body
-        self.renderer = mujoco.Renderer(model, size, size)
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self.renderer = OffscreenRenderer(model, size)
 
     def intrinsics(self, cam_id: int) -> np.ndarray:
         f = 0.5 * self.size / math.tan(math.radians(self.model.cam_fovy[cam_id]) / 2)
@@ -41,18 +40,13 @@ class CameraRig:
         return self.base_from_world() @ world_cam
 
     def rgb(self, cam: str) -> np.ndarray:
-        self.renderer.update_scene(self.data, camera=self.model.camera(cam).id)
-        return self.renderer.render().copy()
+        return self.renderer.rgb(self.data, self.model.camera(cam).id)
 
     def capture(self, cam: str) -> dict:
         cam_id = self.model.camera(cam).id
-        self.renderer.update_scene(self.data, camera=cam_id)
-        rgb = self.renderer.render().copy()
-        self.renderer.enable_depth_rendering()
-        self.renderer.update_scene(self.data, camera=cam_id)
-        depth = self.renderer.render().astype(np.float32)
-        self.renderer.disable_depth_rendering()
-        segmentation, labels = self._segment(cam_id)
+        rgb = self.renderer.rgb(self.data, cam_id)
+        depth, ids = self.renderer.depth_and_segmentation(self.data, cam_id)
+        segmentation, labels = self._codes(ids)
         return {
             "cam": cam,
             "rgb": rgb,
@@ -63,12 +57,8 @@ class CameraRig:
             "labels": labels,
         }
 
-    def _segment(self, cam_id: int) -> tuple[np.ndarray, dict[int, set[str]]]:
+    def _codes(self, ids: np.ndarray) -> tuple[np.ndarray, dict[int, set[str]]]:
         """Per-pixel codes (object type << 24 | id; -1 for none) and the names each code answers to."""
-        self.renderer.enable_segmentation_rendering()
-        self.renderer.update_scene(self.data, camera=cam_id)
-        ids = self.renderer.render()
-        self.renderer.disable_segmentation_rendering()
         codes = np.where(ids[..., 1] >= 0, (ids[..., 1].astype(np.int64) << 24) | ids[..., 0], -1)
         return codes, {int(code): self._names(int(code)) for code in np.unique(codes) if code >= 0}
 
@@ -82,4 +72,4 @@ class CameraRig:
         return {f"{mujoco.mjtObj(kind).name[6:].lower()}:{name}"} if name else set()
 
     def close(self) -> None:
-        self.renderer.close()
+        """The render context stays cached for the next episode of the same task."""

@@ -1,0 +1,365 @@
+"""robosuite 1.5 (Franka Panda arms under absolute operational-space control), judged by `_check_success()`.
+
+Frames: every position and rotation this backend returns or accepts (eef pose, move targets, act's
+poses, T_base_cam) is in the frame of robot0's base body (`robot0_base`). That holds for both arms of
+TwoArmHandover as well: robot1's hand is reported and commanded in robot0's base frame too. The two
+robots of TwoArmHandover stand side by side (robosuite's "parallel" configuration), so their bases
+differ only by a translation of 1.2 m along y, and a top-down tool rotation means the same for both.
+
+The tool frame is the gripper's `grip_site` (between the finger pads), which is what robosuite's
+OSC_POSE controller tracks: its z axis points out of the hand, the jaw closes along its y axis.
+Each arm's controller takes absolute world-frame targets; the conversion from robot0's base frame
+happens here. Motions are ramped (at most MAX_SPEED_M per step, MAX_TURN_RAD per step) because the
+controller tracks a far target badly: the wrist torques saturate and the hand swings off its path.
+
+Cameras are rendered by our own CameraRig (visual geoms only, fast settings), never by robosuite.
+
+Scene overrides: {"layout": "pos"} moves the task objects (or fixtures) outside robosuite's default
+initial distribution, see LAYOUT_SHIFTS_M: the placement sampler's x/y ranges are shifted for Lift,
+Stack, NutAssemblyRound (both nut samplers), Door (the door body) and TwoArmHandover (the hammer);
+for PickPlaceCan the can's source bin `bin1` itself is moved (the can is sampled inside it, so its
+range moves with it). Shifts are world x/y, which for the single-arm tasks is robot0's base x/y.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import math
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from worker.backends.base import Backend
+from worker.backends.cameras import CameraRig
+
+
+class _QuietRobosuite(logging.Filter):
+    """robosuite logs a screenful of warnings at import and per env (macros file, unused controller parts)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.levelno >= logging.ERROR
+
+
+logging.getLogger("robosuite_logs").addFilter(_QuietRobosuite())
+
+import robosuite  # noqa: E402  (after the log filter)
+from robosuite.controllers import load_composite_controller_config  # noqa: E402
+from robosuite.environments.manipulation.pick_place import PickPlace  # noqa: E402
+from robosuite.models.grippers.panda_gripper import PandaGripper  # noqa: E402
+
+# Task -> robots. TwoArmHandover uses two Pandas side by side ("parallel").
+TASKS: dict[str, dict] = {
+    "Lift": {"robots": "Panda"},
+    "Stack": {"robots": "Panda"},
+    "PickPlaceCan": {"robots": "Panda"},
+    "NutAssemblyRound": {"robots": "Panda"},
+    "Door": {"robots": "Panda"},
+    "TwoArmHandover": {"robots": ["Panda", "Panda"], "env_configuration": "parallel"},
+}
+
+# The MuJoCo cameras each task's model defines (measured on robosuite 1.5.2).
+CAMERAS: dict[str, list[str]] = {
+    "Lift": ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"],
+    "Stack": ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"],
+    "PickPlaceCan": ["frontview", "birdview", "agentview", "robot0_robotview", "robot0_eye_in_hand"],
+    "NutAssemblyRound": ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"],
+    "Door": ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"],
+    "TwoArmHandover": [
+        "frontview", "birdview", "agentview", "sideview",
+        "robot0_robotview", "robot0_eye_in_hand", "robot1_robotview", "robot1_eye_in_hand",
+    ],
+}
+
+# {"layout": "pos"}: world (dx, dy) in metres added to the default placement ranges; for PickPlaceCan
+# the offset of bin1. Default ranges (robosuite 1.5.2, relative to each sampler's reference point):
+# Lift cube x,y in +-0.03; Stack cubes x,y in +-0.08; NutAssembly nuts x in [-0.115, -0.11] and
+# y in [0.11, 0.225] (square) / [-0.225, -0.11] (round); Door x in [0.07, 0.09], y in +-0.01;
+# TwoArmHandover hammer x in +-0.1, y in +-0.05; PickPlaceCan bin1 fixed at (0.1, -0.25).
+LAYOUT_SHIFTS_M: dict[str, tuple[float, float]] = {
+    "Lift": (0.10, 0.12),
+    "Stack": (-0.10, 0.18),
+    "PickPlaceCan": (-0.10, -0.05),
+    "NutAssemblyRound": (0.10, 0.0),
+    "Door": (-0.05, 0.10),
+    "TwoArmHandover": (-0.05, 0.15),
+}
+LAYOUTS = ("pos",)
+
+CONTROL_FREQ = 20
+MOVE_TOLERANCE_M = 0.003
+ROTATION_TOLERANCE_RAD = math.radians(1.0)
+MOVE_MAX_STEPS = 60
+MAX_SPEED_M = 0.05  # per control step (1 m/s)
+MAX_TURN_RAD = 0.08  # per control step (1.6 rad/s): faster turns saturate the wrist
+STALL_STEPS = 10  # once the ramp is done, a move ends when it has gained less than this in so many steps
+STALL_GAIN_M = 0.0005
+STALL_GAIN_RAD = math.radians(0.5)
+GRIP_MAX_STEPS = 30
+GRIP_TOLERANCE_M = 0.001
+GRIP_SETTLED_M = 1e-4  # per step, for GRIP_SETTLED_STEPS steps: closed on something or at the end
+GRIP_SETTLED_STEPS = 3
+# Panda jaw: two slide joints (0..0.04 and -0.04..0) under position servos (kp 1000, force limit
+# 20 N). The joint opening q1 - q2 equals the pad-to-pad gap to within 0.5 mm.
+FINGER_TRAVEL_M = 0.04
+JAW_OPEN_M = 2 * FINGER_TRAVEL_M
+FINGER_FORCE_LIMIT_N = 20.0
+VISUAL_GEOM_GROUPS = (0, 1, 0, 0, 0, 0)  # robosuite: 0 collision, 1 visual, 2 eef-target markers
+
+
+def _controller_config() -> dict:
+    """The composite BASIC controller with the arm's OSC_POSE taking absolute world-frame poses."""
+    config = load_composite_controller_config(controller="BASIC", robot="Panda")
+    arm = dict(config["body_parts"]["right"])
+    # Absolute inputs are not scaled, but they are still clipped to input_min/max: widen them all.
+    arm.update(input_type="absolute", input_ref_frame="world",
+               input_max=100.0, input_min=-100.0, output_max=100.0, output_min=-100.0)
+    config["body_parts"] = {"right": arm}  # the Panda has no torso, head, base or legs to configure
+    return config
+
+
+def _samplers(sampler):
+    """A placement sampler and, through composite samplers, every sampler inside it."""
+    yield sampler
+    for child in getattr(sampler, "samplers", {}).values():
+        yield from _samplers(child)
+
+
+class RobosuiteBackend(Backend):
+    control_period = 1.0 / CONTROL_FREQ
+
+    def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
+        if env_name not in TASKS:
+            raise ValueError(f"unknown robosuite task {env_name!r}; known: {', '.join(TASKS)}")
+        unknown = sorted(set(scene) - {"layout"})
+        if unknown:
+            raise ValueError(f"unknown robosuite scene overrides {unknown}; known: ['layout']")
+        layout = scene.get("layout")
+        if layout is not None and layout not in LAYOUTS:
+            raise ValueError(f"unknown layout {layout!r}; known: {', '.join(LAYOUTS)}")
+        missing = [cam for cam in cameras if cam not in CAMERAS[env_name]]
+        if missing:
+            raise ValueError(f"{env_name} has no camera {missing}; it has {', '.join(CAMERAS[env_name])}")
+        super().__init__(horizon=horizon, cameras=cameras)
+        self.env_name, self.seed, self.layout = env_name, seed, layout
+
+        kwargs = dict(TASKS[env_name])
+        if layout == "pos" and env_name == "PickPlaceCan":
+            dx, dy = LAYOUT_SHIFTS_M[env_name]
+            x, y, z = inspect.signature(PickPlace.__init__).parameters["bin1_pos"].default
+            kwargs["bin1_pos"] = (x + dx, y + dy, z)
+        # A fresh env per backend: robosuite draws the layout from env.rng (shared by its placement
+        # samplers and the robots' joint noise), so one seed gives one layout on every construction.
+        self.env = robosuite.make(
+            env_name, controller_configs=_controller_config(),
+            has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False,
+            control_freq=CONTROL_FREQ, horizon=horizon, hard_reset=False, ignore_done=True, seed=seed,
+            **kwargs,
+        )
+        if layout == "pos" and env_name != "PickPlaceCan":
+            dx, dy = LAYOUT_SHIFTS_M[env_name]
+            for sampler in _samplers(self.env.placement_initializer):
+                if hasattr(sampler, "x_range"):
+                    sampler.x_range = [v + dx for v in sampler.x_range]
+                    sampler.y_range = [v + dy for v in sampler.y_range]
+        self.env.reset()  # make() leaves positions uncomputed (no mj_forward); this also applies the layout
+        self.model, self.data = self.env.sim.model._model, self.env.sim.data._data
+
+        # Our arms: (robot, its single arm) pairs, in the env's action order.
+        self._parts = []
+        offset = 0
+        for robot in self.env.robots:
+            for arm in robot.arms:
+                gripper = robot.gripper[arm]
+                if not isinstance(gripper, PandaGripper):
+                    raise ValueError(f"{env_name}: only Panda grippers are supported, got {type(gripper).__name__}")
+                split = robot.composite_controller._action_split_indexes
+                self._parts.append({
+                    "gripper": gripper,
+                    "site": gripper.important_sites["grip_site"],
+                    "joints": list(gripper.joints),
+                    "actuators": list(gripper.actuators),
+                    "arm_slice": slice(offset + split[arm][0], offset + split[arm][1]),
+                    "grip_slice": slice(offset + split[f"{arm}_gripper"][0], offset + split[f"{arm}_gripper"][1]),
+                })
+            offset += robot.action_dim
+        self.action_dim = int(self.env.action_dim)
+        self.arms = ("right",) if len(self._parts) == 1 else tuple(f"robot{i}" for i in range(len(self._parts)))
+        self.base_body = f"{self.env.robots[0].robot_model.naming_prefix}base"
+        # The pose each arm holds while it is not the one moving (world frame).
+        self._hold = [self._world_pose(i) for i in range(len(self._parts))]
+        self._rig: CameraRig | None = None
+
+    # --- frames --------------------------------------------------------------------------------
+    def _base(self) -> tuple[np.ndarray, np.ndarray]:
+        body = self.data.body(self.base_body)
+        return body.xpos.copy(), body.xmat.reshape(3, 3).copy()
+
+    def _world_pose(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        site = self.data.site(self._parts[i]["site"])
+        return site.xpos.copy(), site.xmat.reshape(3, 3).copy()
+
+    def _to_world(self, pos, R=None):
+        t, Rb = self._base()
+        return t + Rb @ np.asarray(pos, dtype=float), None if R is None else Rb @ R
+
+    def _to_base(self, pos, R=None):
+        t, Rb = self._base()
+        return Rb.T @ (np.asarray(pos, dtype=float) - t), None if R is None else Rb.T @ R
+
+    # --- sensing -------------------------------------------------------------------------------
+    def capture(self, cam: str) -> dict:
+        self.check_camera(cam)
+        if self._rig is None:
+            self._rig = CameraRig(self.model, self.data, base_body=self.base_body, size=256)
+            # robosuite overlays coarse collision geoms (group 0) on its visual meshes (group 1), and
+            # keeps eef-target markers in group 2: draw what robosuite's own renderer draws, visuals only.
+            _scene_option(self._rig.renderer).geomgroup[:] = VISUAL_GEOM_GROUPS
+        return self._rig.capture(cam)
+
+    def eef(self, arm=None) -> dict:
+        pos, R = self._to_base(*self._world_pose(self.arm_index(arm)))
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, R.flatten())
+        return {"pos": pos, "quat": quat}
+
+    def tool_rotation(self, arm=None) -> np.ndarray:
+        return self._to_base(*self._world_pose(self.arm_index(arm)))[1]
+
+    def _jaw_width(self, i: int) -> float:
+        q1, q2 = (float(self.data.joint(name).qpos[0]) for name in self._parts[i]["joints"])
+        return q1 - q2
+
+    def gripper(self, arm=None) -> dict:
+        i = self.arm_index(arm)
+        f1, f2 = (float(self.data.actuator(name).force[0]) for name in self._parts[i]["actuators"])
+        # Finger 1 closes towards -q (negative force), finger 2 towards +q: count only squeezing.
+        squeeze = (max(-f1, 0.0) + max(f2, 0.0)) / 2 / FINGER_FORCE_LIMIT_N
+        return {"width": self._jaw_width(i), "effort": float(np.clip(squeeze, 0.0, 1.0))}
+
+    # --- acting --------------------------------------------------------------------------------
+    def move(self, xyz, R=None, arm=None) -> float:
+        i = self.arm_index(arm)
+        if R is not None:
+            R = np.asarray(R, dtype=float)
+            if R.shape != (3, 3):
+                raise ValueError("R must be a 3x3 rotation matrix (in the robot base frame) or None")
+            R = Rotation.from_matrix(R).as_matrix()  # nearest proper rotation
+        goal_pos = self._to_world(_xyz(xyz))[0]
+        goal_rot = self._hold[i][1] if R is None else self._to_world(np.zeros(3), R)[1]
+        cmd_pos, cmd_rot = self._world_pose(i)[0], self._hold[i][1]
+        best_pos = best_ang = np.inf
+        since_best = 0
+        for _ in range(MOVE_MAX_STEPS):
+            pos, rot = self._world_pose(i)
+            pos_err, ang_err = float(np.linalg.norm(goal_pos - pos)), _angle(goal_rot, rot)
+            if pos_err < MOVE_TOLERANCE_M and (R is None or ang_err < ROTATION_TOLERANCE_RAD):
+                break
+            ramped = np.array_equal(cmd_pos, goal_pos) and np.array_equal(cmd_rot, goal_rot)
+            if ramped:
+                if pos_err < best_pos - STALL_GAIN_M or ang_err < best_ang - STALL_GAIN_RAD:
+                    best_pos, best_ang, since_best = min(pos_err, best_pos), min(ang_err, best_ang), 0
+                else:
+                    since_best += 1
+                    if since_best >= STALL_STEPS:
+                        break
+            cmd_pos, cmd_rot = _toward(cmd_pos, goal_pos, MAX_SPEED_M), _turn_toward(cmd_rot, goal_rot, MAX_TURN_RAD)
+            self._advance(lambda: self._step({i: (cmd_pos, cmd_rot)}))
+        pos, rot = self._world_pose(i)
+        residual = float(np.linalg.norm(goal_pos - pos))
+        # Hold the target once reached; else hold where the hand stopped (no straining at a wall).
+        self._hold[i] = (goal_pos, goal_rot) if residual < MOVE_TOLERANCE_M else (pos, rot)
+        return residual
+
+    def grip(self, w: float, arm=None) -> float:
+        i = self.arm_index(arm)
+        # Each finger's servo target is w/2 from the centre (0 closes fully, squeezing with up to 20 N);
+        # robosuite's gripper action only ramps this target by sign, so the target is set directly.
+        level = float(np.clip(w / JAW_OPEN_M, 0.0, 1.0)) * 2.0 - 1.0
+        self._parts[i]["gripper"].current_action = np.array([level, -level])
+        previous, settled = self._jaw_width(i), 0
+        for _ in range(GRIP_MAX_STEPS):
+            if abs(self._jaw_width(i) - w) < GRIP_TOLERANCE_M:
+                break
+            self._advance(lambda: self._step({}))
+            width = self._jaw_width(i)
+            settled = settled + 1 if abs(width - previous) < GRIP_SETTLED_M else 0
+            previous = width
+            if settled >= GRIP_SETTLED_STEPS:
+                break
+        return self._jaw_width(i)
+
+    def act(self, action: list[float]) -> None:
+        """One control step (1/20 s) of the env's own action layout, with absolute poses.
+
+        Per arm, in the env's order (robot0 first), 7 numbers: x, y, z of the tool (grip site) in
+        metres and its rotation as an axis-angle vector (radians), both in robot0's base frame like
+        every pose of this API, then the gripper: -1 opens, +1 closes, 0 holds (robosuite moves the jaw
+        target a fifth of its travel per step in the sign's direction). Single-arm tasks take 7
+        numbers, TwoArmHandover 14. The commanded poses are held afterwards.
+        """
+        if len(action) != self.action_dim:
+            raise ValueError(
+                f"{self.env_name}'s action has {self.action_dim} numbers: per arm x, y, z (m), an axis-angle "
+                f"rotation (rad), both in robot0's base frame, and a gripper command (-1 open .. +1 close); "
+                f"got {len(action)}"
+            )
+        action = np.asarray(action, dtype=float)
+        commands = {}
+        for i, part in enumerate(self._parts):
+            block = action[part["arm_slice"]]
+            commands[i] = self._to_world(block[:3], Rotation.from_rotvec(block[3:6]).as_matrix())
+            self._hold[i] = commands[i]
+        grips = {i: action[part["grip_slice"]] for i, part in enumerate(self._parts)}
+        self._advance(lambda: self._step(commands, grips))
+
+    def _step(self, commands: dict, grips: dict | None = None) -> bool:
+        """One env.step: arms in `commands` go to their (world pos, world R), the others hold."""
+        action = np.zeros(self.action_dim)
+        for i, part in enumerate(self._parts):
+            pos, rot = commands.get(i, self._hold[i])
+            action[part["arm_slice"]] = np.concatenate([pos, Rotation.from_matrix(rot).as_rotvec()])
+            if grips is not None:
+                action[part["grip_slice"]] = grips[i]  # else 0: the jaw target stays where grip() put it
+        self.env.step(action)
+        return bool(self.env._check_success())
+
+    def versions(self) -> dict:
+        return {"mujoco": mujoco.__version__, "robosuite": robosuite.__version__, "numpy": np.__version__}
+
+    def close(self) -> None:
+        if self._rig is not None:
+            self._rig.close()
+            self._rig = None
+        self.env.close()
+
+
+def _scene_option(renderer) -> mujoco.MjvOption:
+    """The MjvOption a CameraRig's renderer draws with (our OffscreenRenderer, or a mujoco.Renderer)."""
+    option = getattr(renderer, "option", None)
+    return option if isinstance(option, mujoco.MjvOption) else renderer._scene_option
+
+
+def _xyz(xyz) -> np.ndarray:
+    point = np.asarray(xyz, dtype=float)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise ValueError(f"a target is three finite numbers (x, y, z in metres), got {xyz!r}")
+    return point
+
+
+def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """The rotation angle between two rotation matrices, in radians."""
+    return float(np.arccos(np.clip((np.trace(Ra @ Rb.T) - 1) / 2, -1.0, 1.0)))
+
+
+def _toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:
+    gap = goal - current
+    distance = float(np.linalg.norm(gap))
+    return goal.copy() if distance <= step else current + gap * (step / distance)
+
+
+def _turn_toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:
+    turn = Rotation.from_matrix(goal @ current.T).as_rotvec()
+    angle = float(np.linalg.norm(turn))
+    return goal.copy() if angle <= step else Rotation.from_rotvec(turn * (step / angle)).as_matrix() @ current
