@@ -65,6 +65,7 @@ class Episode(Base):
     output: Mapped[str | None] = mapped_column(Text)
     trace: Mapped[list | None] = mapped_column(JSONDoc)
     environment: Mapped[dict | None] = mapped_column(JSONDoc)  # simulator versions and jail profile
+    timing: Mapped[dict | None] = mapped_column(JSONDoc)  # seconds: setup, physics, rendering, program, harness
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
 
     run: Mapped[Run] = relationship(back_populates="episodes")

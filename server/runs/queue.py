@@ -21,6 +21,7 @@ from server.runs.models import Episode, EpisodeState, Run, Worker
 
 RESULT_FIELDS = (
     "success", "exit_reason", "steps", "sim_time", "wall_time", "calls", "error", "output", "trace", "environment",
+    "timing",
 )
 
 

@@ -42,12 +42,13 @@ class EpisodeDetail(EpisodeOut):
     output: str | None = None
     trace: list | None = None
     environment: dict | None = None
+    timing: dict | None = None
     finished_at: datetime | None = None
 
     @classmethod
     def of(cls, e: Episode) -> "EpisodeDetail":
         return cls(**EpisodeOut.of(e).model_dump(), run=e.run_id, output=e.output, trace=e.trace,
-                   environment=e.environment, finished_at=e.finished_at)
+                   environment=e.environment, timing=e.timing, finished_at=e.finished_at)
 
 
 class RunOut(BaseModel):

@@ -1,0 +1,52 @@
+"""A throwaway deployment for benchmarks: a migrated SQLite database with the built-in catalog, and
+`encore worker` processes running against it."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from server.auth.service import Principal  # noqa: E402
+from server.catalog.service import sync_builtin  # noqa: E402
+from server.database import make_engine, make_sessionmaker, transaction, upgrade  # noqa: E402
+from server.runs.models import Run  # noqa: E402
+
+ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
+
+
+@contextmanager
+def deployment(workers: int = 1, database_url: str | None = None):
+    with tempfile.TemporaryDirectory(prefix="encore-bench-") as data_dir:
+        url = database_url or f"sqlite:///{data_dir}/encore.db"
+        upgrade(url)
+        sessions = make_sessionmaker(make_engine(url))
+        with transaction(sessions) as session:
+            sync_builtin(session)
+        env = {**os.environ, "ENCORE_DATABASE_URL": url, "ENCORE_DATA_DIR": data_dir, "ENCORE_POLL_SECONDS": "0.05"}
+        processes = [subprocess.Popen([sys.executable, "-m", "server.cli.main", "worker", "--cpu", str(i)], env=env,
+                                      stderr=subprocess.DEVNULL) for i in range(workers)]
+        try:
+            yield sessions
+        finally:
+            for process in processes:
+                process.terminate()
+            for process in processes:
+                process.wait(30)
+
+
+def wait_for(sessions, run_ids: list[int], timeout: float = 1800) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with sessions() as session:
+            if all(session.get(Run, run_id).finished_at for run_id in run_ids):
+                return
+        time.sleep(0.2)
+    raise TimeoutError("runs did not finish")
