@@ -6,7 +6,7 @@ from __future__ import annotations
 import importlib
 
 ALLOWED_IMPORTS = frozenset({
-    "abc", "bisect", "cmath", "collections", "collections.abc", "copy", "dataclasses", "decimal", "enum",
+    "__future__", "abc", "bisect", "cmath", "collections", "collections.abc", "copy", "dataclasses", "decimal", "enum",
     "fractions", "functools", "heapq", "itertools", "json", "math", "numbers", "operator", "random", "re",
     "statistics", "string", "threading", "time", "typing",
     "numpy", "numpy.fft", "numpy.linalg", "numpy.polynomial", "numpy.random",
