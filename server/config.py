@@ -28,6 +28,8 @@ class Settings(BaseSettings):
     # (~10 us a hop instead of ~80 us on these VMs). `encore serve` gives local worker i CPU i mod n.
     cpu: int | None = None
 
+    max_upload_bytes: int = 1 << 30  # demonstration files
+
     lease_seconds: float = 60.0
     max_attempts: int = 3
     poll_seconds: float = 0.25

@@ -151,6 +151,16 @@ def episode_spec(source: str, seed: int = 51, **budgets):
                        sha256=hashlib.sha256(source.encode()).hexdigest(), budgets=budgets)
 
 
+@pytest.fixture(scope="session")
+def pick_place_demos(tmp_path_factory) -> Path:
+    """Three scripted demonstrations of Meta-World pick-place, with images (small ones, for speed)."""
+    from worker.demos.record import record
+
+    path = tmp_path_factory.mktemp("demos") / "pick_place.hdf5"
+    record("mw.pick-place", 3, path, image_size=64)
+    return path
+
+
 @pytest.fixture
 def example_source() -> str:
     return (EXAMPLES / "metaworld_pick_place.py").read_text()

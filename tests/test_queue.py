@@ -15,7 +15,7 @@ from tests.conftest import PICK_PLACE_CELL
 
 ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
 RESULT = {"success": True, "exit_reason": "success", "steps": 10, "sim_time": 0.1, "wall_time": 1.0,
-          "calls": {}, "error": None, "output": "", "trace": [], "environment": {}}
+          "calls": {}, "error": None, "output": "", "trace": [], "environment": {}, "timing": {}}
 
 
 def make_run(sessions, seeds) -> int:

@@ -32,6 +32,9 @@ runs out, or the task's success predicate holds (success is latched).
 ## Budgets per episode
 {budgets}
 
+## Demonstrations
+{packs}
+
 ## Development
 Run development episodes on seeds {dev_lo}-{dev_hi} (the development band). Sealed evaluation uses other
 seeds that you never see.
@@ -52,10 +55,33 @@ def budget_lines(budgets: dict) -> str:
     return "\n".join(f"- {family}: {limit}" for family, limit in sorted(budgets.items()))
 
 
-def render(cell: Cell) -> str:
+PACK_LAYOUT = """\
+Download them all with GET /api/v1/cells/{cell_id}/packs.zip (`encore packs download {cell_id}`): one
+directory per pack, and a manifest. A pack holds:
+  pack.json        the intent sentence, units, and the keyframes: the step, the time, why it was selected
+                   (first, last, a gripper sign transition, a heading break of the smoothed end-effector
+                   velocity), each arm's state (end-effector position and quaternion, jaw width, joints)
+                   and the file of every camera view
+  events.json      each gripper open and close: step, time, arm, and the jaw-width signal around it
+  state_path.json  every 5th step: each arm's end-effector pose, jaw width and joints, units declared
+  actions.npy      the complete action stream, (steps x action size); pack.json describes its components
+  keyframes/*.png  the camera views at each keyframe; strips/*.png the frames around each gripper event
+An images-only pack keeps the keyframe views alone; a raw pack keeps only the recorded arrays
+(arrays/*.npy) and the action stream. Nothing in a pack says what a moment means."""
+
+
+def pack_lines(cell: Cell, packs: list[tuple[int, object]]) -> str:
+    if not packs:
+        return "This cell has no demonstrations: everything comes from what you measure in development."
+    listed = "\n".join(f"- pack {position}: {pack.variant}, {pack.demonstration.steps} steps, sha256 {pack.sha256}"
+                       for position, pack in packs)
+    return f"This cell has {len(packs)} pack(s), one per demonstration:\n{listed}\n" + PACK_LAYOUT.format(cell_id=cell.id)
+
+
+def render(cell: Cell, packs: list[tuple[int, object]] = ()) -> str:
     task = cell.task
     return TEMPLATE.format(
         cell_id=cell.id, intent=cell.intent, notes=task.notes, cameras=", ".join(task.cameras),
         horizon=task.horizon, max_bytes=MAX_SOURCE_BYTES, api=api_reference(), budgets=budget_lines(cell.budgets),
-        dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi,
+        dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi, packs=pack_lines(cell, list(packs)),
     )

@@ -11,7 +11,10 @@ from dataclasses import dataclass, field
 
 DEV_BAND = (51, 65)
 SEALED_BAND = (1, 50)
-ARMS = ("k0", "k1", "k3")
+# arm -> (demonstrations per source task, pack variant); the images-only and raw arms are the
+# paper's ablations and come on the stock axis only.
+ARMS = {"k0": (0, None), "k1": (1, "full"), "k3": (3, "full"), "k3-images": (3, "images"), "k3-raw": (3, "raw")}
+ABLATION_ARMS = ("k3-images", "k3-raw")
 DEFAULT_BUDGETS = {"capture": 60, "motion": 400, "perception": 60, "log": 1000, "wall_seconds": 120}
 
 ORACLE_NOTE = (
@@ -119,6 +122,7 @@ def cells() -> list[CellDef]:
         for task in TASKS
         for name, axis in task.axes.items()
         for arm in ARMS
+        if name == "stock" or arm not in ABLATION_ARMS
     ]
 
 

@@ -5,6 +5,7 @@ from fastapi import APIRouter
 from server.catalog import brief, service
 from server.catalog.schemas import BriefOut, CellOut, TaskOut
 from server.dependencies import PrincipalDep, SessionDep
+from server.packs.service import packs_of
 
 router = APIRouter(tags=["catalog"])
 
@@ -32,5 +33,7 @@ def get_cell(cell_id: str, session: SessionDep, principal: PrincipalDep):
 @router.get("/cells/{cell_id}/brief", response_model=BriefOut)
 def get_brief(cell_id: str, session: SessionDep, principal: PrincipalDep):
     cell = service.get_cell(session, principal, cell_id)
+    packs = packs_of(session, cell.id)
     return BriefOut(cell=cell.id, intent=cell.intent, cameras=cell.task.cameras, horizon=cell.task.horizon,
-                    dev_seeds=(cell.dev_seed_lo, cell.dev_seed_hi), budgets=cell.budgets, text=brief.render(cell))
+                    dev_seeds=(cell.dev_seed_lo, cell.dev_seed_hi), budgets=cell.budgets,
+                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs))

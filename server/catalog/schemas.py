@@ -47,4 +47,5 @@ class BriefOut(BaseModel):
     horizon: int
     dev_seeds: tuple[int, int]
     budgets: dict
+    packs: list[str]
     text: str

@@ -15,14 +15,20 @@ class Client:
         self.url = url.rstrip("/")
         self._http = httpx.Client(base_url=f"{self.url}/api/v1", headers=headers, timeout=timeout)
 
-    def request(self, method: str, path: str, **kwargs):
+    def _send(self, method: str, path: str, **kwargs) -> httpx.Response:
         try:
             response = self._http.request(method, path, **kwargs)
         except httpx.HTTPError as exc:
             raise CliError(f"cannot reach the Encore server at {self.url}: {exc}") from None
         if response.status_code >= 400:
             raise CliError(f"{response.status_code}: {_detail(response)}")
-        return response.json()
+        return response
+
+    def request(self, method: str, path: str, **kwargs):
+        return self._send(method, path, **kwargs).json()
+
+    def get_bytes(self, path: str) -> bytes:
+        return self._send("GET", path).content
 
     def get(self, path: str, **kwargs):
         return self.request("GET", path, **kwargs)

@@ -22,8 +22,9 @@ def settings_from(args) -> Settings:
     return Settings(**overrides)
 
 
-def client_from(args) -> Client:
-    return Client(args.url or os.environ.get("ENCORE_URL", DEFAULT_URL), args.key or os.environ.get("ENCORE_KEY"))
+def client_from(args, timeout: float = 30.0) -> Client:
+    return Client(args.url or os.environ.get("ENCORE_URL", DEFAULT_URL), args.key or os.environ.get("ENCORE_KEY"),
+                  timeout=timeout)
 
 
 # --- service commands -----------------------------------------------------------------------------
@@ -87,6 +88,72 @@ def cmd_demos_record(args) -> None:
     else:
         print(f"wrote {len(episodes)} demonstrations of {args.task} to {args.output}: "
               + ", ".join(f"seed {e.seed} ({len(e)} steps)" for e in episodes))
+
+
+def cmd_packs_build(args) -> None:
+    """Distill demonstration files locally, printing each pack's content hash."""
+    from worker.demos.record import backend_of, task_by_id
+    from worker.distill.pack import build
+    from worker.distill.reader import DemoFileError, read
+
+    try:
+        task = task_by_id(args.task)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+    renderer, packs = None, []
+    try:
+        for path in args.files:
+            try:
+                demo_file = read(Path(path), backend=backend_of(task))
+            except DemoFileError as exc:
+                raise CliError(f"{path}: {exc}") from None
+            for demo in demo_file.demos:
+                if not demo.images and renderer is None:
+                    from worker.distill.render import StateRenderer
+
+                    renderer = StateRenderer(backend_of(task), task.env_name)
+                pack = build(demo_file, demo, intent=task.intent, variant=args.variant, renderer=renderer)
+                if args.out:
+                    Path(args.out).mkdir(parents=True, exist_ok=True)
+                    (Path(args.out) / f"{pack.sha256}.zip").write_bytes(pack.archive)
+                packs.append({"file": path, "demo": demo.key, "variant": pack.variant, "sha256": pack.sha256,
+                              "bytes": len(pack.archive), "files": len(pack.files)})
+    finally:
+        if renderer is not None:
+            renderer.close()
+    if args.json:
+        emit_json(packs)
+    else:
+        table(packs, ["file", "demo", "variant", "sha256", "bytes"])
+
+
+def cmd_demos_add(args) -> None:
+    path = Path(args.file)
+    try:
+        handle = path.open("rb")
+    except OSError as exc:
+        raise CliError(f"cannot read {path}: {exc.strerror}") from None
+    with handle:
+        result = client_from(args, timeout=600).post(f"/tasks/{args.task}/demonstrations", content=handle,
+                                                     headers={"content-type": "application/x-hdf5"})
+    if args.json:
+        emit_json(result)
+        return
+    print(f"{len(result['demonstrations'])} demonstrations of {args.task} (file sha256 {result['file_sha256']})")
+    table([{"demo": d["demo_key"], "steps": d["steps"], **d["packs"]} for d in result["demonstrations"]],
+          ["demo", "steps", "full", "images", "raw"])
+    print(f"cells drawing on them: {', '.join(result['cells']) or 'none'}")
+
+
+def cmd_packs_list(args) -> None:
+    packs = client_from(args).get(f"/cells/{args.cell}/packs")
+    emit_json(packs) if args.json else table(packs, ["position", "variant", "steps", "size", "sha256"])
+
+
+def cmd_packs_download(args) -> None:
+    data = client_from(args, timeout=600).get_bytes(f"/cells/{args.cell}/packs.zip")
+    Path(args.output).write_bytes(data)
+    print(f"wrote {len(data)} bytes to {args.output}", file=sys.stderr)
 
 
 # --- client commands ------------------------------------------------------------------------------
@@ -255,6 +322,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=int, default=128)
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=cmd_demos_record)
+    p = demos.add_parser("add", parents=[common], help="upload a demonstration file for a task (admin)")
+    p.add_argument("file")
+    p.add_argument("--task", required=True)
+    p.set_defaults(func=cmd_demos_add)
+
+    packs = commands.add_parser("packs", help="packs of evidence").add_subparsers(dest="packs_command", required=True)
+    p = packs.add_parser("build", help="distill demonstration files locally and print each pack's hash")
+    p.add_argument("files", nargs="+")
+    p.add_argument("--task", required=True)
+    p.add_argument("--variant", choices=["full", "images", "raw"], default="full")
+    p.add_argument("--out", help="write each pack's archive into this directory")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=cmd_packs_build)
+    p = packs.add_parser("list", parents=[common], help="a cell's packs")
+    p.add_argument("cell")
+    p.set_defaults(func=cmd_packs_list)
+    p = packs.add_parser("download", parents=[common], help="download a cell's packs as one archive")
+    p.add_argument("cell")
+    p.add_argument("-o", "--output", required=True)
+    p.set_defaults(func=cmd_packs_download)
 
     keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
     p = keys.add_parser("create", parents=[common, local], help="create a key")

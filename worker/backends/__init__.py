@@ -10,6 +10,10 @@ def make_backend(backend: str, env_name: str, seed: int, *, horizon: int, camera
         from worker.backends.metaworld import MetaWorldBackend
 
         return MetaWorldBackend(env_name, seed, horizon=horizon, cameras=cameras, scene=scene)
+    if backend == "robosuite":
+        from worker.backends.robosuite import RobosuiteBackend
+
+        return RobosuiteBackend(env_name, seed, horizon=horizon, cameras=cameras, scene=scene)
     raise ValueError(f"unknown backend {backend!r}")
 
 

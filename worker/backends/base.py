@@ -90,6 +90,10 @@ class Backend(abc.ABC):
     @abc.abstractmethod
     def act(self, action: list[float]) -> None: ...
 
+    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
+        """RGB views {camera: image} of a recorded flat simulator state (demonstrations without images)."""
+        raise NotImplementedError(f"{type(self).__name__} cannot render recorded states")
+
     @abc.abstractmethod
     def versions(self) -> dict: ...
 

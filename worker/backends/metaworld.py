@@ -52,6 +52,7 @@ class MetaWorldBackend(Backend):
         self.model, self.data = self.env.model, self.env.data
         self._grip_command = -1.0
         self._rig: CameraRig | None = None
+        self._rigs: dict[int, CameraRig] = {}  # for render_state, by image size
         self._sag = np.zeros(3)
 
     # --- sensing -------------------------------------------------------------------------------
@@ -133,6 +134,17 @@ class MetaWorldBackend(Backend):
         action = np.append(delta, self._grip_command).astype(np.float32)
         _obs, _reward, _terminated, _truncated, info = self.env.step(action)
         return bool(info["success"])
+
+    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
+        """RGB views of a recorded flat state (time, qpos, qvel), for demonstrations without images."""
+        nq, nv = self.model.nq, self.model.nv
+        if len(state) != 1 + nq + nv:
+            raise ValueError(f"a {self.env.__class__.__name__} state has {1 + nq + nv} numbers, not {len(state)}")
+        self.data.qpos[:], self.data.qvel[:] = state[1:1 + nq], state[1 + nq:]
+        mujoco.mj_forward(self.model, self.data)
+        rig = self._rigs.get(size) or self._rigs.setdefault(size, CameraRig(self.model, self.data, base_body="base",
+                                                                            size=size))
+        return {cam: rig.rgb(cam) for cam in cameras}
 
     def versions(self) -> dict:
         return {

@@ -91,11 +91,20 @@ CONTROL_FREQ = 20
 MOVE_TOLERANCE_M = 0.003
 ROTATION_TOLERANCE_RAD = math.radians(1.0)
 MOVE_MAX_STEPS = 60
+# The commanded pose is ramped towards the target: at most MAX_SPEED_M a step, slowing down to
+# RAMP_GAIN of the remaining distance near the end (no overshoot), and MAX_TURN_RAD a step.
 MAX_SPEED_M = 0.05  # per control step (1 m/s)
-MAX_TURN_RAD = 0.08  # per control step (1.6 rad/s): faster turns saturate the wrist
-STALL_STEPS = 10  # once the ramp is done, a move ends when it has gained less than this in so many steps
+MIN_SPEED_M = 0.002
+RAMP_GAIN = 0.3
+MAX_TURN_RAD = 0.08  # per control step (1.6 rad/s): faster turns saturate the wrist torques
+MAX_LEAD_M = 0.08  # the command stays this close to the hand: a blocked hand pushes with bounded force
+# A move ends early (a stall: blocked, or out of reach) when in STALL_STEPS steps neither error has
+# shrunk by its STALL_GAIN and the hand has travelled less than STALL_PATH_M (it sways slowly while
+# it settles, which is no stall).
+STALL_STEPS = 10
 STALL_GAIN_M = 0.0005
 STALL_GAIN_RAD = math.radians(0.5)
+STALL_PATH_M = 0.002
 GRIP_MAX_STEPS = 30
 GRIP_TOLERANCE_M = 0.001
 GRIP_SETTLED_M = 1e-4  # per step, for GRIP_SETTLED_STEPS steps: closed on something or at the end
@@ -104,7 +113,6 @@ GRIP_SETTLED_STEPS = 3
 # 20 N). The joint opening q1 - q2 equals the pad-to-pad gap to within 0.5 mm.
 FINGER_TRAVEL_M = 0.04
 JAW_OPEN_M = 2 * FINGER_TRAVEL_M
-FINGER_FORCE_LIMIT_N = 20.0
 VISUAL_GEOM_GROUPS = (0, 1, 0, 0, 0, 0)  # robosuite: 0 collision, 1 visual, 2 eef-target markers
 
 
@@ -213,9 +221,12 @@ class RobosuiteBackend(Backend):
         self.check_camera(cam)
         if self._rig is None:
             self._rig = CameraRig(self.model, self.data, base_body=self.base_body, size=256)
-            # robosuite overlays coarse collision geoms (group 0) on its visual meshes (group 1), and
-            # keeps eef-target markers in group 2: draw what robosuite's own renderer draws, visuals only.
-            _scene_option(self._rig.renderer).geomgroup[:] = VISUAL_GEOM_GROUPS
+            # robosuite overlays coarse collision geoms (group 0) on its visual meshes (group 1) and keeps
+            # eef-target markers in group 2; its sites are markers too (grip site, its 1 m long cylinder),
+            # hidden by alpha 0 but still drawn into depth and segmentation. Draw the visual geoms only.
+            option = _scene_option(self._rig.renderer)
+            option.geomgroup[:] = VISUAL_GEOM_GROUPS
+            option.sitegroup[:] = 0
         return self._rig.capture(cam)
 
     def eef(self, arm=None) -> dict:
@@ -233,10 +244,17 @@ class RobosuiteBackend(Backend):
 
     def gripper(self, arm=None) -> dict:
         i = self.arm_index(arm)
-        f1, f2 = (float(self.data.actuator(name).force[0]) for name in self._parts[i]["actuators"])
-        # Finger 1 closes towards -q (negative force), finger 2 towards +q: count only squeezing.
-        squeeze = (max(-f1, 0.0) + max(f2, 0.0)) / 2 / FINGER_FORCE_LIMIT_N
-        return {"width": self._jaw_width(i), "effort": float(np.clip(squeeze, 0.0, 1.0))}
+        # Each finger's servo force towards its current target, computed from the target itself (robosuite
+        # writes data.ctrl only inside a step). Finger 1 closes towards -q, finger 2 towards +q.
+        levels = np.resize(np.asarray(self._parts[i]["gripper"].current_action, dtype=float), 2)  # [0.] at reset
+        squeeze = []
+        for name, joint, level, closing in zip(self._parts[i]["actuators"], self._parts[i]["joints"], levels, (-1, 1)):
+            actuator = self.model.actuator(name)
+            low, high = actuator.ctrlrange
+            target = (low + high) / 2 + (high - low) / 2 * level  # robosuite's mapping of the action
+            force = actuator.gainprm[0] * (target - float(self.data.joint(joint).qpos[0]))
+            squeeze.append(min(max(closing * force, 0.0), actuator.forcerange[1]) / actuator.forcerange[1])
+        return {"width": self._jaw_width(i), "effort": float(np.mean(squeeze))}
 
     # --- acting --------------------------------------------------------------------------------
     def move(self, xyz, R=None, arm=None) -> float:
@@ -250,21 +268,23 @@ class RobosuiteBackend(Backend):
         goal_rot = self._hold[i][1] if R is None else self._to_world(np.zeros(3), R)[1]
         cmd_pos, cmd_rot = self._world_pose(i)[0], self._hold[i][1]
         best_pos = best_ang = np.inf
-        since_best = 0
+        since_best, path = 0, []
         for _ in range(MOVE_MAX_STEPS):
             pos, rot = self._world_pose(i)
             pos_err, ang_err = float(np.linalg.norm(goal_pos - pos)), _angle(goal_rot, rot)
             if pos_err < MOVE_TOLERANCE_M and (R is None or ang_err < ROTATION_TOLERANCE_RAD):
                 break
-            ramped = np.array_equal(cmd_pos, goal_pos) and np.array_equal(cmd_rot, goal_rot)
-            if ramped:
-                if pos_err < best_pos - STALL_GAIN_M or ang_err < best_ang - STALL_GAIN_RAD:
-                    best_pos, best_ang, since_best = min(pos_err, best_pos), min(ang_err, best_ang), 0
-                else:
-                    since_best += 1
-                    if since_best >= STALL_STEPS:
-                        break
-            cmd_pos, cmd_rot = _toward(cmd_pos, goal_pos, MAX_SPEED_M), _turn_toward(cmd_rot, goal_rot, MAX_TURN_RAD)
+            path = (path + [pos])[-(STALL_STEPS + 1):]
+            if pos_err < best_pos - STALL_GAIN_M or ang_err < best_ang - STALL_GAIN_RAD:
+                best_pos, best_ang, since_best = min(pos_err, best_pos), min(ang_err, best_ang), 0
+            else:
+                since_best += 1
+            if since_best >= STALL_STEPS and np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)) < STALL_PATH_M:
+                break
+            remaining = float(np.linalg.norm(goal_pos - cmd_pos))
+            cmd_pos = _toward(cmd_pos, goal_pos, min(MAX_SPEED_M, max(RAMP_GAIN * remaining, MIN_SPEED_M)))
+            cmd_pos = pos + _clip_norm(cmd_pos - pos, MAX_LEAD_M)
+            cmd_rot = _turn_toward(cmd_rot, goal_rot, MAX_TURN_RAD)
             self._advance(lambda: self._step({i: (cmd_pos, cmd_rot)}))
         pos, rot = self._world_pose(i)
         residual = float(np.linalg.norm(goal_pos - pos))
@@ -357,6 +377,11 @@ def _toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:
     gap = goal - current
     distance = float(np.linalg.norm(gap))
     return goal.copy() if distance <= step else current + gap * (step / distance)
+
+
+def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
+    norm = float(np.linalg.norm(vector))
+    return vector if norm <= limit else vector * (limit / norm)
 
 
 def _turn_toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:

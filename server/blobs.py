@@ -1,0 +1,39 @@
+"""Content-addressed files under the data directory: <data_dir>/<kind>/<sha256[:2]>/<sha256><suffix>."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+
+class BlobStore:
+    def __init__(self, root: Path):
+        self.root = Path(root)
+
+    def path(self, kind: str, sha256: str, suffix: str = "") -> Path:
+        return self.root / kind / sha256[:2] / f"{sha256}{suffix}"
+
+    def put(self, kind: str, data: bytes, suffix: str = "") -> str:
+        sha256 = hashlib.sha256(data).hexdigest()
+        target = self.path(kind, sha256, suffix)
+        if not target.exists():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=target.parent, delete=False) as tmp:
+                tmp.write(data)
+            os.replace(tmp.name, target)  # atomic: a reader never sees half a blob
+        return sha256
+
+    def adopt(self, kind: str, source: Path, sha256: str, suffix: str = "") -> Path:
+        """Move an already-hashed temporary file into the store."""
+        target = self.path(kind, sha256, suffix)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if target.exists():
+            source.unlink()
+        else:
+            os.replace(source, target)
+        return target
+
+    def read(self, kind: str, sha256: str, suffix: str = "") -> bytes:
+        return self.path(kind, sha256, suffix).read_bytes()

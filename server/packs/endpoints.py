@@ -1,0 +1,104 @@
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import Response
+from sqlalchemy import select
+
+from server.catalog.models import Cell
+from server.dependencies import AdminDep, PrincipalDep, SessionDep
+from server.errors import Invalid, TooLarge
+from server.packs import service
+from server.packs.schemas import DemonstrationOut, IngestOut, PackOut
+
+router = APIRouter(tags=["demonstrations and packs"])
+
+MEDIA = {".png": "image/png", ".json": "application/json", ".npy": "application/octet-stream"}
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def _blobs(request: Request):
+    from server.blobs import BlobStore
+
+    return BlobStore(request.app.state.settings.data_dir)
+
+
+@router.post("/tasks/{task_id}/demonstrations", response_model=IngestOut, status_code=201,
+             openapi_extra={"requestBody": {"required": True, "content": {
+                 "application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}}}})
+async def upload_demonstrations(task_id: str, request: Request, session: SessionDep, _: AdminDep):
+    """Upload an HDF5 file of demonstrations (robomimic/LIBERO layout); each becomes packs for the task's cells."""
+    settings = request.app.state.settings
+    upload, sha256 = await _receive(request, settings.data_dir, settings.max_upload_bytes)
+    try:
+        demonstrations = await run_in_threadpool(service.ingest, session, _blobs(request), task_id, upload, sha256)
+        cells = sorted(c.id for c in session.scalars(select(Cell)) if task_id in (c.demo_tasks or []))
+    finally:
+        upload.unlink(missing_ok=True)  # adopted into the store on success, discarded otherwise
+    return IngestOut(file_sha256=sha256, demonstrations=[DemonstrationOut.of(d) for d in demonstrations], cells=cells)
+
+
+async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, str]:
+    """Stream the body to a temporary file, hashing it, refusing it past the limit."""
+    declared = request.headers.get("content-length")
+    if declared and declared.isdigit() and int(declared) > limit:
+        raise TooLarge(f"the file is {declared} bytes; uploads may be {limit} bytes")
+    staging = Path(data_dir) / "uploads"
+    staging.mkdir(parents=True, exist_ok=True)
+    digest, size = hashlib.sha256(), 0
+    fd, name = tempfile.mkstemp(dir=staging, suffix=".hdf5")
+    path = Path(name)
+    try:
+        with os.fdopen(fd, "wb") as out:
+            async for chunk in request.stream():
+                size += len(chunk)
+                if size > limit:
+                    raise TooLarge(f"the file is over the upload limit of {limit} bytes")
+                digest.update(chunk)
+                out.write(chunk)
+        with path.open("rb") as check:
+            if check.read(8) != HDF5_SIGNATURE:
+                raise Invalid("the body is not an HDF5 file (send the .hdf5 file itself as the request body)")
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise
+    return path, digest.hexdigest()
+
+
+@router.get("/tasks/{task_id}/demonstrations", response_model=list[DemonstrationOut])
+def list_demonstrations(task_id: str, session: SessionDep, _: AdminDep):
+    return [DemonstrationOut.of(d) for d in service.list_demonstrations(session, task_id)]
+
+
+@router.get("/cells/{cell_id}/packs", response_model=list[PackOut])
+def list_packs(cell_id: str, session: SessionDep, principal: PrincipalDep):
+    return [PackOut.of(position, pack) for position, pack in service.cell_packs_for(session, principal, cell_id)]
+
+
+@router.get("/cells/{cell_id}/packs.zip", response_class=Response)
+def download_cell_packs(cell_id: str, request: Request, session: SessionDep, principal: PrincipalDep):
+    """Every pack of the cell in one archive: pack_<i>/ directories and a manifest."""
+    packs = service.cell_packs_for(session, principal, cell_id)
+    data = service.cell_archive(_blobs(request), cell_id, packs)
+    return Response(data, media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="{cell_id}-packs.zip"'})
+
+
+@router.get("/cells/{cell_id}/packs/{sha256}", response_class=Response)
+def download_pack(cell_id: str, sha256: str, request: Request, session: SessionDep, principal: PrincipalDep):
+    pack = service.pack_for(session, principal, cell_id, sha256)
+    return Response(_blobs(request).read(service.PACKS, pack.sha256, ".zip"), media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="{pack.sha256}.zip"'})
+
+
+@router.get("/cells/{cell_id}/packs/{sha256}/files/{path:path}", response_class=Response)
+def pack_file(cell_id: str, sha256: str, path: str, request: Request, session: SessionDep, principal: PrincipalDep):
+    """One file of a pack (keyframe images, the event table, the state path...)."""
+    pack = service.pack_for(session, principal, cell_id, sha256)
+    return Response(service.pack_file(_blobs(request), pack, path), media_type=MEDIA.get(Path(path).suffix,
+                                                                                        "application/octet-stream"))

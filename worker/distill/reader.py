@@ -1,0 +1,177 @@
+"""Reading demonstrations from robomimic / LIBERO HDF5 files, whichever key spellings they use.
+
+Images are stored OpenGL-flipped (row 0 at the bottom) by robosuite, robomimic and LIBERO; they are
+turned upright here. Only the robot's own signals are read: object poses and other observation keys
+are never looked at, and the flat simulator states are kept only to render views where a file has no
+images.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+CONTROL_PERIOD = {"metaworld": 0.0125, "robosuite": 0.05}
+ENV_TYPE_BACKEND = {1: "robosuite", 100: "metaworld"}
+# robomimic spellings first, then LIBERO's.
+EEF_POS = ("{arm}_eef_pos", "ee_pos")
+EEF_QUAT = ("{arm}_eef_quat", "ee_ori")
+GRIPPER_QPOS = ("{arm}_gripper_qpos", "gripper_states")
+JOINT_POS = ("{arm}_joint_pos", "joint_states")
+IMAGE_SUFFIXES = ("_image", "_rgb")
+META_WORLD_JAW_OPEN_M = 0.0943
+
+
+class DemoFileError(ValueError):
+    """The file is not a demonstration file we can read; the message says what is wrong."""
+
+
+@dataclass
+class ArmSignals:
+    eef_pos: np.ndarray  # (T, 3) metres, robot base frame
+    eef_quat: np.ndarray | None  # (T, 4) as the file stores it
+    gripper_width: np.ndarray | None  # (T,) metres
+    joints: np.ndarray | None  # (T, J) radians
+
+
+@dataclass
+class Demo:
+    key: str
+    actions: np.ndarray  # (T, A)
+    arms: dict[str, ArmSignals]
+    images: dict[str, np.ndarray]  # camera -> (T, H, W, 3) uint8, upright
+    states: np.ndarray | None  # (T, S) flat simulator states (for rendering only)
+    model_file: str | None
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+
+@dataclass
+class DemoFile:
+    backend: str
+    env_name: str
+    instruction: str
+    control_period: float
+    demos: list[Demo] = field(default_factory=list)
+
+
+def read(path: Path, *, backend: str | None = None, instruction: str | None = None) -> DemoFile:
+    try:
+        handle = h5py.File(path, "r")
+    except OSError as exc:
+        raise DemoFileError(f"not an HDF5 file, or a truncated one ({exc})") from None
+    with handle:
+        if "data" not in handle:
+            raise DemoFileError("no 'data' group: not in the robomimic/LIBERO layout")
+        data = handle["data"]
+        env_args = _json_attr(data, "env_args")
+        problem = _json_attr(data, "problem_info")
+        backend = backend or ENV_TYPE_BACKEND.get(env_args.get("env_type")) or problem.get("backend")
+        if backend not in CONTROL_PERIOD:
+            raise DemoFileError("cannot tell the simulator of this file: give its task")
+        env_name = env_args.get("env_name") or _text(data.attrs.get("env", ""))
+        demo_keys = sorted((k for k in data if k.startswith("demo")), key=_demo_number)
+        if not demo_keys:
+            raise DemoFileError("the file holds no demo_* groups")
+        control_freq = env_args.get("env_kwargs", {}).get("control_freq")
+        return DemoFile(
+            backend=backend,
+            env_name=env_name,
+            instruction=instruction or problem.get("language_instruction", ""),
+            control_period=1.0 / control_freq if control_freq else CONTROL_PERIOD[backend],
+            demos=[_demo(data[k], k, backend) for k in demo_keys],
+        )
+
+
+def _demo_number(key: str) -> int:
+    digits = "".join(c for c in key if c.isdigit())
+    return int(digits) if digits else -1
+
+
+def _json_attr(group, name: str) -> dict:
+    raw = group.attrs.get(name)
+    if raw is None:
+        return {}
+    try:
+        value = json.loads(_text(raw))
+    except json.JSONDecodeError:
+        raise DemoFileError(f"attribute {name!r} is not JSON") from None
+    return value if isinstance(value, dict) else {}
+
+
+def _text(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def _demo(group, key: str, backend: str) -> Demo:
+    if "actions" not in group:
+        raise DemoFileError(f"{key} has no actions")
+    actions = np.asarray(group["actions"], dtype=np.float64)
+    if actions.ndim != 2 or len(actions) < 2:
+        raise DemoFileError(f"{key}: actions must be a (T, A) array with T >= 2")
+    obs = group.get("obs")
+    arms = _arms(obs, len(actions), backend) if obs is not None else {}
+    states = np.asarray(group["states"], dtype=np.float64) if "states" in group else None
+    if not arms and states is None:
+        raise DemoFileError(f"{key} has neither robot observations nor states")
+    images = _images(obs, len(actions)) if obs is not None else {}
+    model = group.attrs.get("model_file")
+    return Demo(key=key, actions=actions, arms=arms, images=images, states=states,
+                model_file=_text(model) if model is not None else None)
+
+
+def _find(obs, spellings: tuple[str, ...], arm: str, length: int) -> np.ndarray | None:
+    for spelling in spellings:
+        name = spelling.format(arm=arm)
+        if name in obs:
+            array = np.asarray(obs[name], dtype=np.float64)
+            if len(array) != length:
+                raise DemoFileError(f"obs/{name} has {len(array)} steps, actions have {length}")
+            return array
+    return None
+
+
+def _arms(obs, length: int, backend: str) -> dict[str, ArmSignals]:
+    arms = {}
+    for index in range(2):
+        arm = f"robot{index}"
+        spellings = EEF_POS if index == 0 else EEF_POS[:1]  # LIBERO's unprefixed keys are one arm
+        eef_pos = _find(obs, spellings, arm, length)
+        if eef_pos is None:
+            continue
+        qpos = _find(obs, GRIPPER_QPOS if index == 0 else GRIPPER_QPOS[:1], arm, length)
+        arms[arm] = ArmSignals(
+            eef_pos=eef_pos[:, :3],
+            eef_quat=_find(obs, EEF_QUAT if index == 0 else EEF_QUAT[:1], arm, length),
+            gripper_width=_width(qpos, backend) if qpos is not None else None,
+            joints=_find(obs, JOINT_POS if index == 0 else JOINT_POS[:1], arm, length),
+        )
+    return arms
+
+
+def _width(qpos: np.ndarray, backend: str) -> np.ndarray:
+    """Jaw opening in metres from the finger joints."""
+    if qpos.ndim == 1 or qpos.shape[1] == 1:
+        return np.abs(qpos.reshape(-1)) * 2
+    if backend == "metaworld":
+        return META_WORLD_JAW_OPEN_M - (qpos[:, 0] - qpos[:, 1])
+    return qpos[:, 0] - qpos[:, 1]
+
+
+def _images(obs, length: int) -> dict[str, np.ndarray]:
+    images = {}
+    for name in sorted(obs):
+        suffix = next((s for s in IMAGE_SUFFIXES if name.endswith(s)), None)
+        if suffix is None or "depth" in name:
+            continue
+        array = obs[name]
+        if array.ndim != 4 or array.shape[-1] != 3 or len(array) != length:
+            raise DemoFileError(f"obs/{name} is not a (T, H, W, 3) image stream of {length} steps")
+        images[name[: -len(suffix)]] = np.ascontiguousarray(np.asarray(array, dtype=np.uint8)[:, ::-1])
+    return images
