@@ -14,6 +14,7 @@ from server.catalog.endpoints import router as catalog_router
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
 from server.errors import DomainError
+from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
 from server.programs.endpoints import router as programs_router
 from server.runs.endpoints import router as runs_router
@@ -30,7 +31,7 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     )
     app.state.settings = settings
     app.state.sessions = sessions or make_sessionmaker(make_engine(settings.resolved_database_url()))
-    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router):
+    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, leaderboard_router):
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
 

@@ -145,7 +145,7 @@ def test_the_same_seed_gives_the_same_layout_and_another_seed_another():
 @pytest.mark.parametrize("task, kind, name, approach", [
     ("Stack", "body", "cubeA_main", [0, 0, 0.08]),
     ("PickPlaceCan", "body", "Can_main", [0, 0, 0.1]),
-    ("NutAssemblyRound", "geom", "RoundNut_g0", [0, 0, 0.08]),  # the nut's handle
+    ("NutAssemblyRound", "geom", "RoundNut_g8", [0, 0, 0.08]),  # the nut's handle
     ("Door", "geom", "Door_handle", [0, 0.1, 0.03]),  # in front of the handle bar
 ])
 def test_each_task_builds_with_the_pos_layout_and_its_object_is_in_reach(task, kind, name, approach):

@@ -8,7 +8,7 @@ import time
 from dataclasses import asdict, dataclass, field
 
 from sandbox import jail, protocol, static_check
-from sandbox.launcher import ProgramProcess, ZygoteClient
+from sandbox.launcher import JailUnavailable, ProgramProcess, ZygoteClient
 from worker.backends import EpisodeEnded, make_backend
 from worker.perception import Perception
 from worker.session import ApiSession
@@ -108,6 +108,8 @@ class EpisodeRunner:
             exit_reason, error = "crashed", None
         finally:
             status = program.kill()
+        if status is None and not self.zygote.alive:  # the jail itself went away: not the program's doing
+            raise JailUnavailable("the zygote died during the episode")
         if exit_reason == "crashed":
             exit_reason, error = _classify_death(status, error)
         return exit_reason, error, program.output.text()

@@ -259,6 +259,43 @@ def _print_run(run: dict, as_json: bool) -> None:
         table(run["episodes"], ["seed", "state", "success", "exit_reason", "steps", "wall_time"])
 
 
+def cmd_freeze(args) -> None:
+    version = client_from(args).post(f"/versions/{args.version}/freeze")
+    if args.json:
+        emit_json(version)
+    else:
+        print(f"cell {version['cell']} frozen at version {version['id']} (#{version['number']}), sha256 {version['sha256']}")
+
+
+def cmd_seal(args) -> None:
+    client = client_from(args)
+    run = client.post(f"/cells/{args.cell}/seal")
+    if args.wait:
+        run = wait_for_run(client, run["id"], args.poll)
+    _print_run(run, args.json)
+
+
+def cmd_leaderboard(args) -> None:
+    client = client_from(args)
+    if args.csv:
+        print(client._send("GET", "/leaderboard.csv").text, end="")
+        return
+    board = client.get("/leaderboard")
+    if args.json:
+        emit_json(board)
+        return
+    released = [c for c in board["cells"] if c["sealed_state"] == "released"]
+    print(f"{len(released)} of {len(board['cells'])} cells released")
+    if released:
+        table(released, ["cell", "successes", "episodes", "success_rate", "versions", "dev_episodes"])
+    if board["table"]:
+        print()
+        table(board["table"], ["suite", "axis", "arm", "cells", "macro_success", "successes", "episodes"])
+    if board["paired"]:
+        print()
+        table(board["paired"], ["arm", "versus", "cells", "wins", "losses", "ties", "episodes"])
+
+
 def cmd_show(args) -> None:
     client = client_from(args)
     if args.what == "run":
@@ -370,6 +407,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait for the run, with a progress bar")
     p.add_argument("--poll", type=float, default=0.5, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_dev_run)
+    p = commands.add_parser("freeze", parents=[common], help="freeze a version: the one its cell is judged by")
+    p.add_argument("version", type=int)
+    p.set_defaults(func=cmd_freeze)
+    p = commands.add_parser("seal", parents=[common], help="run a frozen cell's sealed evaluation (admin)")
+    p.add_argument("cell")
+    p.add_argument("--wait", action="store_true", help="wait until the band completes and is released")
+    p.add_argument("--poll", type=float, default=1.0, help=argparse.SUPPRESS)
+    p.set_defaults(func=cmd_seal)
+    p = commands.add_parser("leaderboard", parents=[common], help="released sealed results")
+    p.add_argument("--csv", action="store_true", help="per-cell rows as CSV")
+    p.set_defaults(func=cmd_leaderboard)
     p = commands.add_parser("show", parents=[common], help="show a run, an episode or a version")
     p.add_argument("what", choices=["run", "episode", "version"])
     p.add_argument("id", type=int)

@@ -92,6 +92,12 @@ def list_versions(cell_id: str, session: SessionDep, principal: PrincipalDep):
     return [VersionOut.of(v) for v in service.list_versions(session, principal, cell_id)]
 
 
+@router.post("/versions/{version_id}/freeze", response_model=VersionOut)
+def freeze_version(version_id: int, session: SessionDep, principal: PrincipalDep):
+    """Freeze this version for its cell: its hash is what the sealed evaluation will run."""
+    return VersionOut.of(service.freeze(session, principal, version_id))
+
+
 @router.get("/versions/{version_id}", response_model=VersionDetail)
 def get_version(version_id: int, session: SessionDep, principal: PrincipalDep):
     return VersionDetail.of(service.get_version(session, principal, version_id))

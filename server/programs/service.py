@@ -8,7 +8,8 @@ from sqlalchemy.orm import Session
 
 from sandbox import static_check
 from server.auth.service import Principal
-from server.catalog.service import get_cell
+from server.catalog.service import get_cell, lock_cell
+from server.database import utcnow
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.models import ProgramVersion
 
@@ -43,6 +44,16 @@ def submit(session: Session, principal: Principal, cell_id: str, source: str) ->
 
 def _by_hash(session: Session, cell_id: str, sha256: str) -> ProgramVersion | None:
     return session.scalar(select(ProgramVersion).where(ProgramVersion.cell_id == cell_id, ProgramVersion.sha256 == sha256))
+
+
+def freeze(session: Session, principal: Principal, version_id: int) -> ProgramVersion:
+    """Select the version a cell will be judged by. Once frozen, a cell takes no versions or dev runs."""
+    version = get_version(session, principal, version_id)
+    cell = lock_cell(session, version.cell_id)
+    if cell.frozen_version_id is not None:
+        raise Conflict(f"cell {cell.id} is already frozen at version {cell.frozen_version_id}")
+    cell.frozen_version_id, cell.frozen_at = version.id, utcnow()
+    return version
 
 
 def get_version(session: Session, principal: Principal, version_id: int) -> ProgramVersion:

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.dependencies import PrincipalDep, SessionDep
+from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import NotFound
 from server.runs import service
 from server.runs.schemas import EpisodeDetail, RunIn, RunOut
@@ -14,6 +14,12 @@ router = APIRouter(tags=["runs"])
 def create_dev_run(version_id: int, body: RunIn, session: SessionDep, principal: PrincipalDep):
     """Queue a development run of a version on seeds of its cell's development band."""
     return RunOut.of(service.create_dev_run(session, principal, version_id, body.seeds))
+
+
+@router.post("/cells/{cell_id}/seal", response_model=RunOut, status_code=202)
+def seal(cell_id: str, session: SessionDep, principal: AdminDep):
+    """Run the cell's frozen program on its whole sealed band. Outcomes stay hidden until all are in."""
+    return RunOut.of(service.create_sealed_run(session, principal, cell_id))
 
 
 @router.get("/runs", response_model=list[RunOut])

@@ -5,6 +5,7 @@ from sqlalchemy.orm import Session
 
 from server.auth.service import Principal
 from server.catalog.models import Cell
+from server.catalog.service import lock_cell
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.service import get_version
 from server.runs.models import Episode, Run
@@ -53,6 +54,27 @@ def create_dev_run(session: Session, principal: Principal, version_id: int, seed
     chosen = parse_seeds(seeds, cell.dev_seeds)
     run = Run(cell_id=cell.id, version_id=version.id, kind="dev", seeds=chosen, created_by_key_id=principal.key_id)
     run.episodes = [Episode(seed=s) for s in chosen]
+    session.add(run)
+    session.flush()
+    return run
+
+
+def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> Run:
+    """The frozen program on every seed of the cell's sealed band, once."""
+    cell = lock_cell(session, cell_id) if principal.is_admin else None
+    if cell is None:
+        raise NotFound(f"cell {cell_id!r} not found")
+    if cell.frozen_version_id is None:
+        raise Conflict(f"cell {cell.id} has no frozen version yet: an agent must freeze one first")
+    existing = session.scalar(select(Run).where(Run.cell_id == cell.id, Run.kind == "sealed"))
+    if existing is not None:
+        raise Conflict(f"cell {cell.id} was already sealed (run {existing.id}); a cell is evaluated once")
+    seeds = list(cell.sealed_seeds)
+    if set(seeds) & set(cell.dev_seeds):
+        raise Conflict(f"cell {cell.id}: the sealed band overlaps the development band")
+    run = Run(cell_id=cell.id, version_id=cell.frozen_version_id, kind="sealed", seeds=seeds,
+              created_by_key_id=principal.key_id)
+    run.episodes = [Episode(seed=s) for s in seeds]
     session.add(run)
     session.flush()
     return run

@@ -7,7 +7,7 @@ robots of TwoArmHandover stand side by side (robosuite's "parallel" configuratio
 differ only by a translation of 1.2 m along y, and a top-down tool rotation means the same for both.
 
 The tool frame is the gripper's `grip_site` (between the finger pads), which is what robosuite's
-OSC_POSE controller tracks: its z axis points out of the hand, the jaw closes along its y axis.
+OSC_POSE controller tracks: its z axis points out of the hand, the jaw closes along its x axis.
 Each arm's controller takes absolute world-frame targets; the conversion from robot0's base frame
 happens here. Motions are ramped (at most MAX_SPEED_M per step, MAX_TURN_RAD per step) because the
 controller tracks a far target badly: the wrist torques saturate and the hand swings off its path.
@@ -120,7 +120,8 @@ def _controller_config() -> dict:
     """The composite BASIC controller with the arm's OSC_POSE taking absolute world-frame poses."""
     config = load_composite_controller_config(controller="BASIC", robot="Panda")
     arm = dict(config["body_parts"]["right"])
-    # Absolute inputs are not scaled, but they are still clipped to input_min/max: widen them all.
+    # robosuite 1.5.2 neither scales nor clips absolute inputs on env.step, but the limits are what
+    # env.action_spec reports (and a wrapper may clip to it): widen them to cover any absolute pose.
     arm.update(input_type="absolute", input_ref_frame="world",
                input_max=100.0, input_min=-100.0, output_max=100.0, output_min=-100.0)
     config["body_parts"] = {"right": arm}  # the Panda has no torso, head, base or legs to configure

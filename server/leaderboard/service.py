@@ -1,0 +1,155 @@
+"""The leaderboard: released sealed results per cell, tables by suite x axis x arm (macro-averaged
+over cells, as the paper's Tables 2 and 3), paired per-cell comparisons between arms, and development
+efficiency (the paper's Fig. 4 and Appendix B). Only released (complete) sealed bands count."""
+
+from __future__ import annotations
+
+import itertools
+import statistics
+from collections import defaultdict
+from dataclasses import asdict, dataclass
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.auth.service import Principal
+from server.catalog.models import Cell
+from server.programs.models import ProgramVersion
+from server.runs.models import Run
+
+
+@dataclass
+class CellResult:
+    cell: str
+    suite: str
+    task: str
+    axis: str
+    arm: str
+    frozen_version: int | None
+    sealed_state: str  # not frozen | frozen | running | released
+    successes: int | None
+    episodes: int | None
+    success_rate: float | None
+    infrastructure_failures: int | None
+    versions: int
+    dev_episodes: int
+    first_dev_success_version: int | None  # the version number (1-based) of the first dev success
+    dev_success_by_version: dict[int, list[int]]  # version number -> [successes, episodes]
+    agent_hours: float | None = None
+    output_tokens: int | None = None
+
+
+def cell_results(session: Session, principal: Principal) -> list[CellResult]:
+    cells = session.scalars(select(Cell).order_by(Cell.id))
+    return [_result(session, cell) for cell in cells if principal.can_see(cell.id)]
+
+
+def _result(session: Session, cell: Cell) -> CellResult:
+    runs = list(session.scalars(select(Run).where(Run.cell_id == cell.id).order_by(Run.id)))
+    numbers = dict(session.execute(select(ProgramVersion.id, ProgramVersion.number)
+                                   .where(ProgramVersion.cell_id == cell.id)).all())
+    sealed = next((r for r in runs if r.kind == "sealed"), None)
+    by_version: dict[int, list[int]] = defaultdict(lambda: [0, 0])
+    for run in (r for r in runs if r.kind == "dev"):
+        for episode in run.episodes:
+            if episode.state == "done":
+                tally = by_version[numbers[run.version_id]]
+                tally[0] += bool(episode.success)
+                tally[1] += 1
+    released = sealed is not None and sealed.finished_at is not None
+    scored = [e for e in sealed.episodes if e.state == "done"] if released else []
+    return CellResult(
+        cell=cell.id, suite=cell.task.suite_id, task=cell.task_id, axis=cell.axis, arm=cell.arm,
+        frozen_version=numbers.get(cell.frozen_version_id),
+        sealed_state="released" if released else "running" if sealed else "frozen" if cell.frozen_version_id
+        else "not frozen",
+        successes=sum(bool(e.success) for e in scored) if released else None,
+        episodes=len(sealed.episodes) if released else None,
+        success_rate=round(sum(bool(e.success) for e in scored) / len(sealed.episodes), 4) if released else None,
+        infrastructure_failures=sum(e.state == "failed" for e in sealed.episodes) if released else None,
+        versions=len(numbers), dev_episodes=sum(t[1] for t in by_version.values()),
+        first_dev_success_version=min((v for v, t in by_version.items() if t[0]), default=None),
+        dev_success_by_version=dict(sorted(by_version.items())),
+    )
+
+
+def table(results: list[CellResult]) -> list[dict]:
+    """Success macro-averaged over the released cells of each suite x axis x arm."""
+    groups = defaultdict(list)
+    for r in results:
+        if r.success_rate is not None:
+            groups[(r.suite, r.axis, r.arm)].append(r)
+    return [{"suite": suite, "axis": axis, "arm": arm, "cells": len(rows),
+             "macro_success": round(statistics.mean(r.success_rate for r in rows), 4),
+             "successes": sum(r.successes for r in rows), "episodes": sum(r.episodes for r in rows)}
+            for (suite, axis, arm), rows in sorted(groups.items())]
+
+
+def paired(results: list[CellResult]) -> list[dict]:
+    """For each pair of arms: over the (task, axis) cells both have released, wins, losses and ties."""
+    released = {(r.task, r.axis, r.arm): r for r in results if r.success_rate is not None}
+    arms = sorted({arm for _, _, arm in released})
+    comparisons = []
+    for a, b in itertools.combinations(arms, 2):
+        pairs = [(released[(t, x, a)], released[(t, x, b)]) for t, x, arm in released
+                 if arm == a and (t, x, b) in released]
+        if not pairs:
+            continue
+        comparisons.append({
+            "arm": a, "versus": b, "cells": len(pairs),
+            "wins": sum(p.successes > q.successes for p, q in pairs),
+            "losses": sum(p.successes < q.successes for p, q in pairs),
+            "ties": sum(p.successes == q.successes for p, q in pairs),
+            "episodes": [sum(p.successes for p, _ in pairs), sum(q.successes for _, q in pairs),
+                         sum(p.episodes for p, _ in pairs)],
+        })
+    return comparisons
+
+
+def development(results: list[CellResult]) -> list[dict]:
+    """Development cost per arm: medians over cells, as in the paper's Appendix B."""
+    groups = defaultdict(list)
+    for r in results:
+        if r.versions:
+            groups[r.arm].append(r)
+    summary = []
+    for arm, rows in sorted(groups.items()):
+        firsts = [r.first_dev_success_version for r in rows if r.first_dev_success_version is not None]
+        summary.append({
+            "arm": arm, "cells": len(rows),
+            "median_versions": statistics.median(r.versions for r in rows),
+            "median_dev_episodes": statistics.median(r.dev_episodes for r in rows),
+            "cells_with_a_dev_success": len(firsts),
+            "median_first_success_version": statistics.median(firsts) if firsts else None,
+            "median_agent_hours": _median([r.agent_hours for r in rows]),
+            "median_output_tokens": _median([r.output_tokens for r in rows]),
+        })
+    return summary
+
+
+def _median(values):
+    present = [v for v in values if v is not None]
+    return statistics.median(present) if present else None
+
+
+def leaderboard(session: Session, principal: Principal) -> dict:
+    results = cell_results(session, principal)
+    return {"cells": [asdict(r) for r in results], "table": table(results), "paired": paired(results),
+            "development": development(results)}
+
+
+CSV_COLUMNS = ["cell", "suite", "task", "axis", "arm", "sealed_state", "frozen_version", "successes", "episodes",
+               "success_rate", "infrastructure_failures", "versions", "dev_episodes", "first_dev_success_version",
+               "agent_hours", "output_tokens"]
+
+
+def csv_text(session: Session, principal: Principal) -> str:
+    import csv
+    import io
+
+    out = io.StringIO()
+    writer = csv.DictWriter(out, CSV_COLUMNS, extrasaction="ignore", lineterminator="\n")
+    writer.writeheader()
+    for result in cell_results(session, principal):
+        writer.writerow(asdict(result))
+    return out.getvalue()
