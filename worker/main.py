@@ -125,7 +125,7 @@ class WorkerLoop:
                 f"(set ENCORE_JAIL_ALLOW_WEAKER=true to accept a weaker jail)")
 
     def _reap_now_and_then(self) -> None:
-        if time.monotonic() - self._last_reap > REAP_EVERY_SECONDS:
+        if time.monotonic() - self._last_reap > min(REAP_EVERY_SECONDS, self.settings.lease_seconds / 2):
             self._last_reap = time.monotonic()
             if reaped := queue.reap_expired(self.factory, self.settings.max_attempts):
                 log.warning("requeued %d episodes with expired leases", reaped)

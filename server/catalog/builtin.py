@@ -30,6 +30,15 @@ METAWORLD_NOTES = (
     "[dx, dy, dz, grip], each in -1..1 (1.0 moves the hand's target 1 cm; grip > 0 closes)."
 )
 METAWORLD_CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
+ROBOSUITE_NOTES = (
+    "robosuite (Franka Panda, operational-space control). Every pose is in the frame of robot0's base: "
+    "x forward from the robot, y to its left, z up. The tool frame sits between the finger pads; its z "
+    "axis points out of the hand and the jaw closes along its x axis. move() takes a target position and, "
+    "optionally, a 3x3 tool rotation R. One control step is 50 ms. The jaw opens to 0.08 m. act(action) "
+    "takes, per arm, the tool's x, y, z (m) and an axis-angle rotation (rad) in robot0's base frame, then "
+    "the gripper command (-1 opens, +1 closes, 0 holds). Arms: {arms}."
+)
+ROBOSUITE_CAMERAS = ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +75,7 @@ class TaskDef:
 
 SUITES = [
     SuiteDef("metaworld", "Meta-World", "metaworld", "Meta-World v3 manipulation tasks on a Sawyer arm."),
+    SuiteDef("robosuite", "robosuite", "robosuite", "robosuite 1.5 manipulation tasks on Franka Panda arms."),
 ]
 
 
@@ -93,6 +103,32 @@ TASKS = [
                {"ring": ["body:asmbly_peg"], "ring handle": ["geom:WrenchHandle"], "peg": ["body:peg"]}),
     _metaworld("peg-insert-side", "Insert the peg into the hole from the side.",
                {"peg": ["body:peg", "geom:peg"], "hole": ["site:hole"]}),
+]
+
+
+def _robosuite(name: str, env_name: str, intent: str, horizon: int, objects: dict,
+               cameras: list[str] = ROBOSUITE_CAMERAS, arms: str = "one ('right', or 0)") -> TaskDef:
+    return TaskDef(f"rs.{name}", "robosuite", env_name, intent, horizon, cameras, ROBOSUITE_NOTES.format(arms=arms),
+                   objects)
+
+
+TASKS += [
+    _robosuite("lift", "Lift", "Lift the red cube.", 200, {"cube": ["body:cube_main"], "table": ["body:table"]}),
+    _robosuite("stack", "Stack", "Stack the red cube on top of the green cube.", 300,
+               {"red cube": ["body:cubeA_main"], "green cube": ["body:cubeB_main"], "table": ["body:table"]}),
+    _robosuite("pick-place-can", "PickPlaceCan", "Put the can into the bin where it belongs.", 400,
+               {"can": ["body:Can_main"], "source bin": ["body:bin1"], "target bin": ["body:bin2"]},
+               cameras=[c for c in ROBOSUITE_CAMERAS if c != "sideview"]),
+    _robosuite("nut-assembly-round", "NutAssemblyRound", "Fit the round nut onto the round peg.", 400,
+               {"round nut": ["body:RoundNut_main"], "nut handle": ["geom:RoundNut_g8"], "round peg": ["body:peg2"],
+                "square peg": ["body:peg1"]}),
+    _robosuite("door", "Door", "Open the door.", 400,
+               {"door": ["body:Door_door"], "door handle": ["geom:Door_handle_visual"], "door frame": ["body:Door_frame"]}),
+    _robosuite("two-arm-handover", "TwoArmHandover", "Hand the hammer over from one arm to the other.", 400,
+               {"hammer": ["body:hammer_root"], "hammer handle": ["geom:hammer_handle_vis"],
+                "hammer head": ["geom:hammer_head_vis"]},
+               cameras=ROBOSUITE_CAMERAS + ["robot1_robotview", "robot1_eye_in_hand"],
+               arms="two, 'robot0' (or 0) and 'robot1' (or 1), side by side"),
 ]
 
 

@@ -32,6 +32,7 @@ class Backend(abc.ABC):
         self.steps = 0
         self.succeeded = False
         self.physics_seconds = 0.0
+        self.observer = None  # called with each control step's action before it is applied (demonstrators)
 
     @property
     def sim_time(self) -> float:
@@ -49,6 +50,10 @@ class Backend(abc.ABC):
             raise EpisodeEnded("success")
         if self.steps >= self.horizon:
             raise EpisodeEnded("horizon")
+
+    def _before_step(self, action: np.ndarray) -> None:
+        if self.observer is not None:
+            self.observer(action)
 
     def check_camera(self, cam: str) -> None:
         if cam not in self.cameras:

@@ -132,6 +132,7 @@ class MetaWorldBackend(Backend):
 
     def _step(self, delta: np.ndarray) -> bool:
         action = np.append(delta, self._grip_command).astype(np.float32)
+        self._before_step(action)
         _obs, _reward, _terminated, _truncated, info = self.env.step(action)
         return bool(info["success"])
 

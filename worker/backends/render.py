@@ -46,6 +46,7 @@ class _Contexts:
         self._cache[key] = (gl, mjr)
         while len(self._cache) > MAX_CONTEXTS:
             _, (old_gl, old_mjr) = self._cache.popitem(last=False)
+            old_gl.make_current()  # a render context must be freed in its own GL context
             old_mjr.free()
             old_gl.free()
         gl.make_current()

@@ -225,9 +225,8 @@ class RobosuiteBackend(Backend):
             # robosuite overlays coarse collision geoms (group 0) on its visual meshes (group 1) and keeps
             # eef-target markers in group 2; its sites are markers too (grip site, its 1 m long cylinder),
             # hidden by alpha 0 but still drawn into depth and segmentation. Draw the visual geoms only.
-            option = _scene_option(self._rig.renderer)
-            option.geomgroup[:] = VISUAL_GEOM_GROUPS
-            option.sitegroup[:] = 0
+            self._rig.renderer.option.geomgroup[:] = VISUAL_GEOM_GROUPS
+            self._rig.renderer.option.sitegroup[:] = 0
         return self._rig.capture(cam)
 
     def eef(self, arm=None) -> dict:
@@ -343,6 +342,7 @@ class RobosuiteBackend(Backend):
             action[part["arm_slice"]] = np.concatenate([pos, Rotation.from_matrix(rot).as_rotvec()])
             if grips is not None:
                 action[part["grip_slice"]] = grips[i]  # else 0: the jaw target stays where grip() put it
+        self._before_step(action)
         self.env.step(action)
         return bool(self.env._check_success())
 
@@ -354,12 +354,6 @@ class RobosuiteBackend(Backend):
             self._rig.close()
             self._rig = None
         self.env.close()
-
-
-def _scene_option(renderer) -> mujoco.MjvOption:
-    """The MjvOption a CameraRig's renderer draws with (our OffscreenRenderer, or a mujoco.Renderer)."""
-    option = getattr(renderer, "option", None)
-    return option if isinstance(option, mujoco.MjvOption) else renderer._scene_option
 
 
 def _xyz(xyz) -> np.ndarray:

@@ -1,0 +1,155 @@
+"""Exactly one result per seed, whatever happens: workers killed with SIGKILL mid-band, the server
+restarted mid-band, the zygote killed mid-episode. On SQLite, and on PostgreSQL where it runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy import select
+
+from server.database import make_engine, make_sessionmaker
+from server.runs.models import Episode, Run
+from tests.conftest import PICK_PLACE_CELL
+from tests.test_end_to_end import _wait_until_up, encore, free_port
+from tests.test_escapes import children_of
+
+pytestmark = pytest.mark.e2e
+SLOW = "import time\n\ndef run(api):\n    time.sleep(0.4)\n    api.eef()\n"
+
+
+class Deployment:
+    """`encore serve` on a data directory, restartable, with short leases so that losses show quickly."""
+
+    def __init__(self, tmp_path: Path, database_url: str | None):
+        self.tmp_path = tmp_path
+        self.env = {**os.environ, "ENCORE_DATA_DIR": str(tmp_path / "data"), "ENCORE_LEASE_SECONDS": "2",
+                    "ENCORE_POLL_SECONDS": "0.05"}
+        self.env.pop("ENCORE_DATABASE_URL", None)
+        if database_url:
+            self.env["ENCORE_DATABASE_URL"] = database_url
+        self.url = database_url or f"sqlite:///{tmp_path / 'data' / 'encore.db'}"
+        self.process = None
+
+    def start(self) -> None:
+        port = free_port()
+        self.log = open(self.tmp_path / "serve.log", "a")
+        self.process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port),
+                                         "--workers", "2"], env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
+        _wait_until_up(f"http://127.0.0.1:{port}", self.process, self.tmp_path / "serve.log")
+        self.env["ENCORE_URL"] = f"http://127.0.0.1:{port}"
+        self.env["ENCORE_KEY"] = (self.tmp_path / "data" / "admin.key").read_text().strip()
+
+    def stop(self, sig=signal.SIGINT) -> None:
+        self.process.send_signal(sig)
+        try:
+            self.process.wait(30)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        self.log.close()
+
+    def workers(self) -> list[int]:
+        return children_of(self.process.pid)
+
+    def zygotes(self) -> list[int]:
+        return [z for w in self.workers() for z in children_of(w)]
+
+    def sealed_band(self) -> int:
+        program = self.tmp_path / "slow.py"
+        program.write_text(SLOW)
+        version = json.loads(encore("submit", str(program), "--cell", PICK_PLACE_CELL, "--json", env=self.env).stdout)
+        encore("freeze", str(version["id"]), env=self.env)
+        return json.loads(encore("seal", PICK_PLACE_CELL, "--json", env=self.env).stdout)["id"]
+
+    def episodes(self, run_id: int) -> list[Episode]:
+        engine = make_engine(self.url)
+        with make_sessionmaker(engine)() as session:
+            rows = list(session.scalars(select(Episode).where(Episode.run_id == run_id).order_by(Episode.seed)))
+            finished = session.get(Run, run_id).finished_at
+        engine.dispose()
+        return rows, finished
+
+    def wait_for_band(self, run_id: int, timeout: float = 240) -> list[Episode]:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            rows, finished = self.episodes(run_id)
+            if finished:
+                return rows
+            time.sleep(0.5)
+        raise AssertionError(f"band not complete: {[e.state for e in self.episodes(run_id)[0]]}")
+
+    def progress(self, run_id: int) -> int:
+        return sum(e.state in ("done", "failed") for e in self.episodes(run_id)[0])
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def deployment(request, tmp_path):
+    from tests.conftest import PG_SKIP, create_postgres_schema, drop_postgres_schema
+    import uuid
+
+    schema = None
+    if request.param == "postgresql":
+        if PG_SKIP:
+            pytest.skip(PG_SKIP)
+        schema = f"encore_faults_{uuid.uuid4().hex[:8]}"
+    service = Deployment(tmp_path, create_postgres_schema(schema) if schema else None)
+    service.start()
+    yield service
+    if service.process.poll() is None:
+        service.stop()
+    if schema:
+        drop_postgres_schema(schema)
+
+
+def assert_exactly_one_result_per_seed(rows: list[Episode]) -> None:
+    assert [e.seed for e in rows] == list(range(1, 51))
+    assert all(e.state == "done" and e.exit_reason == "returned" and e.finished_at for e in rows), \
+        [(e.seed, e.state, e.exit_reason, e.error) for e in rows if e.state != "done" or e.exit_reason != "returned"]
+
+
+def wait_until(predicate, timeout=60):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and not predicate():
+        time.sleep(0.1)
+
+
+def test_workers_killed_mid_band(deployment):
+    run_id = deployment.sealed_band()
+    for kill in range(3):
+        wait_until(lambda: deployment.progress(run_id) >= 6 * (kill + 1))
+        victims = deployment.workers()
+        os.kill(victims[kill % len(victims)], signal.SIGKILL)
+    rows = deployment.wait_for_band(run_id)
+    assert_exactly_one_result_per_seed(rows)
+    assert sum(len(e.infra_errors) for e in rows) >= 1  # lost leases were noticed and retried
+    assert all(len(e.infra_errors) == e.attempt - 1 or e.attempt > len(e.infra_errors) for e in rows)
+
+
+def test_the_server_restarted_mid_band(deployment):
+    run_id = deployment.sealed_band()
+    wait_until(lambda: deployment.progress(run_id) >= 10)
+    deployment.stop()  # workers hand their episodes back
+    assert 10 <= deployment.progress(run_id) < 50
+    deployment.start()
+    assert_exactly_one_result_per_seed(deployment.wait_for_band(run_id))
+
+
+def test_the_zygote_killed_mid_episode(deployment):
+    run_id = deployment.sealed_band()
+    killed = 0
+    for _ in range(3):
+        wait_until(lambda: deployment.progress(run_id) >= 5 * (killed + 1) and deployment.zygotes())
+        zygotes = deployment.zygotes()
+        if zygotes:
+            os.kill(zygotes[0], signal.SIGKILL)
+            killed += 1
+    rows = deployment.wait_for_band(run_id)
+    assert killed >= 2
+    assert_exactly_one_result_per_seed(rows)  # none recorded as the program's crash
