@@ -21,7 +21,9 @@ class Settings(BaseSettings):
     database_url: str | None = Field(default=None, description="SQLAlchemy URL; default SQLite in data_dir")
     host: str = "127.0.0.1"
     port: int = 8000
-    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, description="local worker processes")
+    workers: int = Field(default_factory=lambda: os.cpu_count() or 1, description="worker loops to run")
+    executor: str = Field(default="local", description="where worker loops run: local processes, or ray")
+    ray_address: str | None = Field(default=None, description="a Ray cluster; unset starts a local Ray instance")
 
     # Leases: a worker renews its lease while an episode runs; an expired lease is reclaimed.
     # A worker, its zygote and its programs share one CPU: a request then crosses no CPU boundary

@@ -17,7 +17,8 @@ DEFAULT_URL = "http://127.0.0.1:8000"
 
 
 def settings_from(args) -> Settings:
-    overrides = {name: getattr(args, name) for name in ("data_dir", "database_url", "host", "port", "workers", "cpu")
+    overrides = {name: getattr(args, name) for name in ("data_dir", "database_url", "host", "port", "workers", "cpu",
+                                                         "executor", "ray_address")
                  if getattr(args, name, None) is not None}
     return Settings(**overrides)
 
@@ -339,7 +340,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("serve", parents=[local], help="run the server and local workers")
     p.add_argument("--host")
     p.add_argument("--port", type=int)
-    p.add_argument("--workers", type=int, help="local worker processes (default: the number of cores)")
+    p.add_argument("--workers", type=int, help="worker loops (default: the number of cores)")
+    p.add_argument("--executor", choices=["local", "ray"], help="where workers run (ENCORE_EXECUTOR; default local)")
+    p.add_argument("--ray-address", help="a Ray cluster to run workers on (default: start a local Ray)")
     p.set_defaults(func=cmd_serve)
     p = commands.add_parser("worker", parents=[local], help="run one worker process against the database")
     p.add_argument("--name")
