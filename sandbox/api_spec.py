@@ -48,7 +48,8 @@ CALLS: dict[str, Call] = {
              "ApiError where there is no surface."),
         Call("eef", "sense", (ARM,), "Tool frame: {'pos': xyz (m), 'quat': wxyz} in the robot base frame."),
         Call("tool_rotation", "sense", (ARM,), "Tool frame rotation, 3x3, in the robot base frame."),
-        Call("gripper", "sense", (ARM,), "{'width': jaw opening (m), 'effort': squeeze, 0..1}."),
+        Call("gripper", "sense", (ARM,), "{'width': jaw opening between the pads (m), 'effort': the closing "
+                                          "force of the jaw's servo as a fraction of its maximum, 0..1}."),
         # perceive
         Call("sam3", "perception", (Param("q", "str"), CAMERA),
              "Masks for a text prompt in the latest capture: a list of {'label', 'score', 'mask' (HxW bool)}."),

@@ -160,11 +160,16 @@ def remove_cgroup(paths: list[Path]) -> None:
 
 
 # --- entering the jail, in the child -----------------------------------------------------------------
-def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], readable: list[str]) -> None:
+def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], readable: list[str],
+          workspace: str | None = None) -> None:
+    """Apply every planned layer. A workspace (analysis of a pack) is readable, and becomes the working
+    directory; then opens that neither write nor create are allowed, Landlock deciding where."""
     profile = set(plan.profile)
     _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if the zygote dies, so does the program
     os.setsid()
-    os.chdir("/")
+    os.chdir(workspace or "/")
+    if workspace:
+        readable = [*readable, workspace]
     for path in cgroups:
         (path / "cgroup.procs").write_text(str(os.getpid()))
     if "netns" in profile:
@@ -180,7 +185,7 @@ def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], 
         landlock.restrict(readable, plan.landlock_abi)
     _close_all_but(keep_fds)
     if "seccomp" in profile:
-        seccomp.install(plan.seccomp_arch)
+        seccomp.install(plan.seccomp_arch, read_only_files=workspace is not None)
 
 
 def readable_paths(package_dirs: list[str]) -> list[str]:

@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import asdict, dataclass, field
@@ -35,6 +36,7 @@ ENVIRONMENT = {
     "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
     # glibc sizes its malloc arenas by reading /sys on a new thread's first allocation, unless told
     "MALLOC_ARENA_MAX": "2",
+    "MPLBACKEND": "Agg",  # analysis plots render to memory
     **{k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")},
 }
 
@@ -106,8 +108,11 @@ class ZygoteClient:
 
     def start(self) -> "ZygoteClient":
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        config = Path(tempfile.gettempdir()) / f"encore-mpl-{os.getuid()}"  # matplotlib's font cache
+        config.mkdir(mode=0o700, exist_ok=True)
         self.process = subprocess.Popen([self.python, "-I", "-c", BOOTSTRAP, str(theirs.fileno())],
-                                        pass_fds=[theirs.fileno()], env=ENVIRONMENT, cwd="/",
+                                        pass_fds=[theirs.fileno()], env={**ENVIRONMENT, "MPLCONFIGDIR": str(config)},
+                                        cwd="/",
                                         stdin=subprocess.DEVNULL, start_new_session=True)
         theirs.close()
         return self.attach(ours)
@@ -131,14 +136,16 @@ class ZygoteClient:
             self.start()
         return self
 
-    def spawn(self, limits: jail.Limits) -> ProgramProcess:
+    def spawn(self, limits: jail.Limits, workspace: str | None = None) -> ProgramProcess:
+        """A jailed child: a policy program's, or with a workspace directory, an analysis run's."""
         self.ensure_running()
         down_r, down_w = os.pipe()
         up_r, up_w = os.pipe()
         out_r, out_w = os.pipe()
         frames = FrameWriter()
         try:
-            socket.send_fds(self.control, [msgpack.packb({"op": "spawn", "limits": asdict(limits)})],
+            request = {"op": "spawn", "limits": asdict(limits), "workspace": workspace}
+            socket.send_fds(self.control, [msgpack.packb(request)],
                             [down_r, up_w, out_w, frames.fd])
             reply = self._receive(time.monotonic() + READY_TIMEOUT_SECONDS, want="spawned")
         except BaseException:

@@ -18,13 +18,16 @@ ALLOWED_IMPORTS = frozenset({
 RUNTIME_MODULES = ("encodings.ascii", "encodings.latin_1", "encodings.utf_8", "encodings.idna", "inspect",
                    "linecache", "traceback", "importlib", "sandbox.child")
 
-OPTIONAL = frozenset({"scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform", "cv2"})
+OPTIONAL = frozenset({"scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.transform", "cv2",
+                      "matplotlib", "matplotlib.pyplot"})
+# Analysis code (an agent studying its pack) may also plot; policy programs may not import these.
+ANALYSIS_MODULES = ("matplotlib", "matplotlib.pyplot", "io", "sandbox.analysis")
 
 
 def preload() -> list[str]:
     """Import every allowed module that is installed; returns the ones that are."""
     loaded = []
-    for name in sorted(ALLOWED_IMPORTS) + list(RUNTIME_MODULES):
+    for name in sorted(ALLOWED_IMPORTS) + list(RUNTIME_MODULES) + list(ANALYSIS_MODULES):
         try:
             importlib.import_module(name)
         except ImportError:

@@ -27,6 +27,9 @@ RET_ERRNO = 0x00050000
 OFFSET_NR, OFFSET_ARCH, OFFSET_ARG0 = 0, 4, 16
 X32_SYSCALL_BIT = 0x40000000
 CLONE_THREAD = 0x00010000
+# open flags that write, create or truncate: O_WRONLY O_RDWR O_CREAT O_TRUNC O_APPEND
+WRITING_OPEN_FLAGS = 0o1 | 0o2 | 0o100 | 0o1000 | 0o2000
+READ_ONLY_EXTRAS = ("getdents64", "readlink", "readlinkat", "chdir", "fchdir")
 
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_SECCOMP = 22
@@ -46,7 +49,9 @@ def supported_arch() -> str | None:
     return arch if arch in TABLES else None
 
 
-def assemble(arch: str) -> list[tuple[int, int, int, int]]:
+def assemble(arch: str, read_only_files: bool = False) -> list[tuple[int, int, int, int]]:
+    """The filter program. With read_only_files, open/openat pass when they neither write nor create
+    (Landlock then decides which paths); everything else is the same."""
     table = TABLES[arch]
     program = [
         (LD_W_ABS, 0, 0, OFFSET_ARCH),
@@ -56,9 +61,19 @@ def assemble(arch: str) -> list[tuple[int, int, int, int]]:
     ]
     if arch == "x86_64":  # the x32 ABI reuses numbers with a high bit: refuse it outright
         program += [(JGE_K, 0, 1, X32_SYSCALL_BIT), (RET_K, 0, 0, RET_KILL_PROCESS)]
-    for name in sorted(ALLOWED):
+    for name in sorted(ALLOWED | (set(READ_ONLY_EXTRAS) if read_only_files else set())):
         if name in table:
             program += [(JEQ_K, 0, 1, table[name]), (RET_K, 0, 0, RET_ALLOW)]
+    if read_only_files:
+        for name, flags_arg in (("openat", 2), ("open", 1)):
+            if name in table:
+                program += [
+                    (JEQ_K, 0, 4, table[name]),
+                    (LD_W_ABS, 0, 0, OFFSET_ARG0 + 8 * flags_arg),
+                    (JSET_K, 1, 0, WRITING_OPEN_FLAGS),
+                    (RET_K, 0, 0, RET_ALLOW),
+                    (RET_K, 0, 0, RET_KILL_PROCESS),
+                ]
     program += [(JEQ_K, 0, 1, table["clone3"]), (RET_K, 0, 0, RET_ERRNO | errno.ENOSYS)]
     program += [
         (JEQ_K, 0, 4, table["clone"]),
@@ -74,9 +89,9 @@ def assemble(arch: str) -> list[tuple[int, int, int, int]]:
     return program
 
 
-def install(arch: str) -> None:
+def install(arch: str, read_only_files: bool = False) -> None:
     """Install the filter on the calling thread (and so on every thread it creates). Irreversible."""
-    instructions = assemble(arch)
+    instructions = assemble(arch, read_only_files)
     filters = (SockFilter * len(instructions))(*[SockFilter(*i) for i in instructions])
     program = SockFprog(len(instructions), filters)
     libc = ctypes.CDLL(None, use_errno=True)

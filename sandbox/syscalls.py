@@ -2,7 +2,8 @@
 asm/unistd_64.h on x86_64, asm-generic/unistd.h on aarch64, where `newfstatat` is `fstatat`)."""
 
 X86_64 = {
-    "accept": 43, "accept4": 288, "acct": 163, "add_key": 248, "arch_prctl": 158, "bind": 49, "bpf": 321,
+    "accept": 43, "accept4": 288, "getdents64": 217, "readlink": 89, "readlinkat": 267, "chdir": 80,
+    "fchdir": 81, "acct": 163, "add_key": 248, "arch_prctl": 158, "bind": 49, "bpf": 321,
     "brk": 12, "chmod": 90, "chown": 92, "chroot": 161, "clock_getres": 229, "clock_gettime": 228,
     "clock_nanosleep": 230, "clone": 56, "clone3": 435, "close": 3, "connect": 42, "creat": 85,
     "delete_module": 176, "execve": 59, "execveat": 322, "exit": 60, "exit_group": 231, "fanotify_init": 300,
@@ -32,7 +33,7 @@ X86_64 = {
     "vfork": 58, "write": 1, "writev": 20,
 }
 AARCH64 = {
-    "accept": 202, "accept4": 242, "acct": 89, "add_key": 217, "bind": 200, "bpf": 280, "brk": 214,
+    "accept": 202, "accept4": 242, "getdents64": 61, "readlinkat": 78, "chdir": 49, "fchdir": 50, "acct": 89, "add_key": 217, "bind": 200, "bpf": 280, "brk": 214,
     "chroot": 51, "clock_getres": 114, "clock_gettime": 113, "clock_nanosleep": 115, "clone": 220,
     "clone3": 435, "close": 57, "connect": 203, "delete_module": 106, "execve": 221, "execveat": 281,
     "exit": 93, "exit_group": 94, "fanotify_init": 262, "fchmod": 52, "fchmodat": 53, "fchown": 55,

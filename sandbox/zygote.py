@@ -64,7 +64,7 @@ class Zygote:
         message = msgpack.unpackb(data)
         if message["op"] == "spawn":
             try:
-                pid = self._spawn(jail.Limits(**message.get("limits", {})), fds)
+                pid = self._spawn(jail.Limits(**message.get("limits", {})), fds, message.get("workspace"))
             except Exception as exc:  # e.g. a cgroup that cannot be made: no child, and say why
                 for fd in fds:
                     os.close(fd)
@@ -75,20 +75,22 @@ class Zygote:
             self._kill(message["pid"])
         return True
 
-    def _spawn(self, limits: jail.Limits, fds: list[int]) -> int:
+    def _spawn(self, limits: jail.Limits, fds: list[int], workspace: str | None) -> int:
         down, up, output, frames = fds
+        if workspace is not None and not os.path.isdir(workspace):
+            raise ValueError("the workspace is not a directory")
         self.spawned += 1
         cgroups = jail.make_cgroup(self.plan, f"z{os.getpid()}-{self.spawned}", limits)
         pid = os.fork()
         if pid == 0:
-            self._become_program(limits, down, up, output, frames, cgroups)
+            self._become_program(limits, down, up, output, frames, cgroups, workspace)
         for fd in fds:
             os.close(fd)
         self.children[os.pidfd_open(pid)] = (pid, cgroups)
         return pid
 
-    def _become_program(self, limits, down, up, output, frames, cgroups) -> None:
-        """In the forked child: never returns."""
+    def _become_program(self, limits, down, up, output, frames, cgroups, workspace) -> None:
+        """In the forked child: never returns. With a workspace it runs analysis code, else a program."""
         try:
             self.control.close()
             for pidfd in self.children:
@@ -101,14 +103,14 @@ class Zygote:
             sys.stdout, sys.stderr = _text_stream(1), _text_stream(2)
             random.seed(0)  # every child starts from the same state, on any worker
             self.np.random.seed(0)
-            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable)
+            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable, workspace)
         except BaseException as exc:
             os.write(2, f"jail setup failed: {exc}\n".encode())
             os._exit(jail.JAIL_SETUP_FAILED)
-        from sandbox import child
+        from sandbox import analysis, child
 
         try:
-            child.main(down, up, frames)
+            (analysis.main if workspace else child.main)(down, up, frames)
         finally:
             os._exit(0)
 

@@ -9,6 +9,7 @@ from fastapi.responses import JSONResponse
 from sqlalchemy import text
 from sqlalchemy.orm import Session, sessionmaker
 
+from server.agents.endpoints import router as agents_router
 from server.auth.endpoints import router as keys_router
 from server.catalog.endpoints import router as catalog_router
 from server.config import Settings
@@ -31,7 +32,8 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     )
     app.state.settings = settings
     app.state.sessions = sessions or make_sessionmaker(make_engine(settings.resolved_database_url()))
-    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, leaderboard_router):
+    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, leaderboard_router,
+                   agents_router):
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
 

@@ -31,6 +31,8 @@ class Settings(BaseSettings):
     cpu: int | None = None
 
     max_upload_bytes: int = 1 << 30  # demonstration files
+    episode_media: bool = True  # record each episode's video and captured frames
+    agent_concurrency: int = 2  # agent sessions run at once by `encore serve`
 
     lease_seconds: float = 60.0
     max_attempts: int = 3

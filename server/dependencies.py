@@ -17,7 +17,7 @@ def get_session(request: Request) -> Iterator[Session]:
         yield session
 
 
-def _presented_key(request: Request) -> str | None:
+def presented_key(request: Request) -> str | None:
     header = request.headers.get("authorization", "")
     if header.lower().startswith("bearer "):
         return header[7:].strip()
@@ -25,7 +25,7 @@ def _presented_key(request: Request) -> str | None:
 
 
 def get_principal(request: Request, session: Annotated[Session, Depends(get_session)]) -> Principal:
-    key = _presented_key(request)
+    key = presented_key(request)
     if not key:
         raise Unauthorized("missing API key: send it as 'Authorization: Bearer <key>'")
     principal = authenticate(session, key)

@@ -1,5 +1,6 @@
 """Every table, imported in one place so that metadata (and Alembic) sees them all."""
 
+from server.agents.models import AgentSession
 from server.auth.models import ApiKey, api_key_cells
 from server.catalog.models import Cell, Suite, Task
 from server.database import Base
@@ -8,6 +9,6 @@ from server.programs.models import ProgramVersion
 from server.runs.models import Episode, EpisodeState, Run, Worker
 
 __all__ = [
-    "ApiKey", "Base", "Cell", "Demonstration", "Episode", "EpisodeState", "Pack", "ProgramVersion", "Run", "Suite",
+    "AgentSession", "ApiKey", "Base", "Cell", "Demonstration", "Episode", "EpisodeState", "Pack", "ProgramVersion", "Run", "Suite",
     "Task", "Worker", "api_key_cells", "cell_packs",
 ]

@@ -6,6 +6,7 @@ import logging
 
 import uvicorn
 
+from server.agents.runner import AgentRunner
 from server.app import create_app
 from server.auth.service import create_key, has_admin
 from server.catalog.service import sync_builtin
@@ -46,7 +47,9 @@ def serve(settings: Settings) -> None:
     if admin_key:
         print(f"  admin key  {admin_key}  (also in {settings.data_dir / 'admin.key'})", flush=True)
     executor = make_executor(settings).start()
+    agents = AgentRunner(settings, f"http://127.0.0.1:{settings.port}", settings.agent_concurrency).start()
     try:
         uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
     finally:
+        agents.stop()
         executor.stop()

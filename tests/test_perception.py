@@ -83,7 +83,9 @@ def test_deproject_refuses_pixels_without_a_surface(session):
 
 def test_oracle_phrase_matching():
     oracle = OraclePerception({"drawer handle": ["geom:h"], "drawer": ["body:d"]})
-    assert oracle._phrases("the Drawer Handle") == ["drawer handle", "drawer"]
+    assert oracle._phrases("the Drawer Handle") == ["drawer handle"]  # the exact phrase alone
     assert oracle._phrases("handle") == ["drawer handle"]
+    assert oracle._phrases("the drawer's front") == ["drawer"]
+    assert oracle._phrases("drawer handle bar") == ["drawer handle", "drawer"]  # most specific first
     with pytest.raises(PerceptionUnavailable):
         oracle.answer({}, "what?")

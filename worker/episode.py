@@ -9,6 +9,7 @@ from dataclasses import asdict, dataclass, field
 
 from sandbox import jail, protocol, static_check
 from sandbox.launcher import JailUnavailable, ProgramProcess, ZygoteClient
+from worker import video
 from worker.backends import EpisodeEnded, make_backend
 from worker.perception import Perception
 from worker.session import ApiSession
@@ -48,17 +49,21 @@ class EpisodeResult:
     output: str
     trace: list
     environment: dict
-    timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, harness
+    timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, video, harness
+    video: str | None = None  # sha256 of the scene camera's WebM in the media store
 
     def as_dict(self) -> dict:
         return asdict(self)
 
 
 class EpisodeRunner:
-    """Runs episodes one after another through one zygote (a worker holds one of these)."""
+    """Runs episodes one after another through one zygote (a worker holds one of these).
 
-    def __init__(self, zygote: ZygoteClient | None = None):
+    `media` is where episode videos and captured frames go (a BlobStore); None records none."""
+
+    def __init__(self, zygote: ZygoteClient | None = None, media=None):
         self.zygote = zygote or ZygoteClient()
+        self.media = media
 
     @property
     def profile(self) -> list[str]:
@@ -75,24 +80,33 @@ class EpisodeRunner:
                                scene=spec.scene)
         session = ApiSession(backend, spec.budgets, Perception(spec.objects))
         session.setup_seconds = time.monotonic() - started  # building the world
+        recorder = None
         try:
+            if self.media is not None:
+                recorder = video.Recorder(spec.backend, backend)
+                session.on_capture = recorder.on_capture
             verdict = static_check.check(spec.source)
             if not verdict.ok:  # checked at submission too; a refused program never runs
                 exit_reason, error, output = "refused", "; ".join(map(str, verdict.violations)), ""
             else:
                 exit_reason, error, output = self._run_program(spec, session)
+            if recorder is not None:
+                recorder.finish()
             environment = {"versions": backend.versions(), "jail": self.zygote.profile}
         finally:
             backend.close()
+        video_sha256 = recorder.store(self.media, session.trace) if recorder is not None else None
         wall = time.monotonic() - started
         timing = {"setup": session.setup_seconds, "physics": backend.physics_seconds,
-                  "rendering": session.rendering_seconds, "program": session.program_seconds}
+                  "rendering": session.rendering_seconds, "program": session.program_seconds,
+                  "video": recorder.seconds if recorder is not None else 0.0}
         timing["harness"] = max(wall - sum(timing.values()), 0.0)
         return EpisodeResult(
             success=backend.succeeded, exit_reason=exit_reason, steps=backend.steps,
             sim_time=round(backend.sim_time, 6), wall_time=round(wall, 4),
             calls=session.counts(), error=error[:MAX_ERROR_CHARS] if error else None, output=output,
             trace=session.trace, environment=environment, timing={k: round(v, 4) for k, v in timing.items()},
+            video=video_sha256,
         )
 
     def _run_program(self, spec: EpisodeSpec, session: ApiSession) -> tuple[str, str | None, str]:

@@ -11,6 +11,7 @@ import time
 import traceback
 import uuid
 
+from server.blobs import BlobStore
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
 from sandbox.jail import missing_from
@@ -64,7 +65,8 @@ class WorkerLoop:
         self.settings = settings
         self.owner = name or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
         self.factory = make_sessionmaker(make_engine(settings.resolved_database_url()))
-        self.runner = EpisodeRunner()  # its zygote starts on first use, after the CPU is pinned
+        # Its zygote starts on first use, after the CPU is pinned; videos and frames go to the data dir.
+        self.runner = EpisodeRunner(media=BlobStore(settings.data_dir) if settings.episode_media else None)
         self.stopping = threading.Event()
         self.busy = False
         self._last_reap = 0.0

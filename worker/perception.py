@@ -55,8 +55,12 @@ class OraclePerception:
         self.objects = {_normalize(phrase): names for phrase, names in objects.items()}
 
     def _phrases(self, query: str) -> list[str]:
+        """The scene's phrases a prompt names: the exact one alone if there is one, otherwise every
+        phrase within the prompt or containing it, the most specific (longest) first."""
         wanted = _normalize(query)
-        return [p for p in self.objects if p == wanted or p in wanted or wanted in p]
+        if wanted in self.objects:
+            return [wanted]
+        return sorted((p for p in self.objects if p in wanted or wanted in p), key=lambda p: (-len(p), p))
 
     def masks(self, frame: dict, query: str) -> list[dict]:
         found = []

@@ -30,6 +30,7 @@ class ApiSession:
         self.logs: list[str] = []
         self.frames: dict[str, dict] = {}  # the latest capture of each camera
         self.last_camera: str | None = None
+        self.on_capture = None  # called with (trace index, frame) for each capture (the episode's media)
         self.setup_seconds = 0.0  # building the world, starting the program
         self.rendering_seconds = 0.0  # inside capture()
         self.program_seconds = 0.0  # waiting for the program's next request
@@ -67,6 +68,8 @@ class ApiSession:
             frame = {**self.backend.capture(kwargs["cam"]), "time": round(self.backend.sim_time, 6)}
             self.rendering_seconds += time.perf_counter() - started
             self.frames[frame["cam"]], self.last_camera = frame, frame["cam"]
+            if self.on_capture is not None:
+                self.on_capture(len(self.trace), frame)
             return {k: v for k, v in frame.items() if k not in PRIVATE_FRAME_KEYS}
         if name == "deproject":
             return deproject(self._frame(kwargs["cam"]), kwargs["u"], kwargs["v"])

@@ -297,6 +297,104 @@ def cmd_leaderboard(args) -> None:
         table(board["paired"], ["arm", "versus", "cells", "wins", "losses", "ties", "episodes"])
 
 
+def _limits(pairs: list[str]) -> dict[str, int]:
+    limits = {}
+    for pair in pairs:
+        name, _, value = pair.partition("=")
+        if not value.isdigit():
+            raise CliError(f"--limit takes NAME=NUMBER, not {pair!r}")
+        limits[name] = int(value)
+    return limits
+
+
+def cmd_develop(args) -> None:
+    client = client_from(args)
+    agent = client.post(f"/cells/{args.cell}/agent-sessions", json={"model": args.model, "limits": _limits(args.limit)})
+    if args.wait:
+        agent = wait_for_session(client, agent["id"], args.poll)
+    _print_session(agent, args.json)
+
+
+def wait_for_session(client: Client, session_id: int, poll: float) -> dict:
+    last = None
+    while True:
+        agent = client.get(f"/agent-sessions/{session_id}")
+        line = (f"session {agent['id']} {agent['state']}: {agent['turns']} turns, {agent['tool_calls']} tool calls, "
+                f"{agent['versions_submitted']} versions, {agent['dev_episodes']} episodes, "
+                f"{agent['output_tokens']} output tokens")
+        if line != last:
+            print(line, file=sys.stderr)
+            last = line
+        if agent["state"] not in ("queued", "running"):
+            return agent
+        time.sleep(poll)
+
+
+def _print_session(agent: dict, as_json: bool) -> None:
+    if as_json:
+        emit_json({k: v for k, v in agent.items() if k != "transcript"})
+        return
+    print(f"agent session {agent['id']} on {agent['cell']} ({agent['model']}): {agent['state']}"
+          f" ({agent['stop_reason'] or '-'}), frozen version {agent['frozen_version'] or '-'}, "
+          f"{agent['input_tokens']} input / {agent['output_tokens']} output tokens, cost {agent['cost_usd']}")
+    if agent.get("error"):
+        print(agent["error"], file=sys.stderr)
+
+
+def cmd_sessions(args) -> None:
+    sessions = client_from(args).get("/agent-sessions", params={"cell": args.cell} if args.cell else None)
+    emit_json(sessions) if args.json else table(
+        sessions, ["id", "cell", "model", "state", "stop_reason", "turns", "versions_submitted", "dev_episodes",
+                   "output_tokens", "cost_usd"])
+
+
+def cmd_campaign(args) -> None:
+    """Develop many cells with fresh agents (a bounded number at once), seal what froze, print the board."""
+    client = client_from(args)
+    arms, axes = set(args.arms.split(",")), set(args.axes.split(","))
+    suite_of = {t["id"]: t["suite"] for t in client.get("/tasks")}
+    cells = [c["id"] for c in client.get("/cells") if suite_of[c["task"]] == args.suite
+             and c["arm"] in arms and c["axis"] in axes and c["frozen_version"] is None]
+    if not cells:
+        raise CliError("no unfrozen cells match")
+    pending, active, done = list(cells), {}, []
+    print(f"developing {len(cells)} cells, {args.concurrency} at a time", file=sys.stderr)
+    while pending or active:
+        while pending and len(active) < args.concurrency:
+            cell = pending.pop(0)
+            active[client.post(f"/cells/{cell}/agent-sessions", json={"model": args.model,
+                                                                    "limits": _limits(args.limit)})["id"]] = cell
+        time.sleep(args.poll)
+        for session_id in list(active):
+            agent = client.get(f"/agent-sessions/{session_id}")
+            if agent["state"] not in ("queued", "running"):
+                print(f"  {active.pop(session_id)}: {agent['state']} ({agent['stop_reason']})", file=sys.stderr)
+                done.append(agent)
+    if args.seal:
+        frozen = [a["cell"] for a in done if a["frozen_version"]]
+        runs = [client.post(f"/cells/{cell}/seal")["id"] for cell in frozen]
+        print(f"sealing {len(runs)} frozen cells", file=sys.stderr)
+        for run_id in runs:
+            wait_for_run(client, run_id, args.poll)
+    args.csv = False
+    cmd_leaderboard(args)
+
+
+def cmd_mcp(args) -> None:
+    from server.agents.mcp_server import build
+
+    url = args.url or os.environ.get("ENCORE_URL", DEFAULT_URL)
+    if args.transport == "stdio":
+        key = args.key or os.environ.get("ENCORE_KEY")
+        if not key:
+            raise CliError("give the agent key: --key or ENCORE_KEY")
+        build(url, key=key, cell=args.cell).run("stdio")
+    else:
+        public = f"http://{args.host}:{args.port}"
+        build(url, cell=args.cell, http=True, public_url=public).run(
+            "streamable-http", host=args.host, port=args.port)
+
+
 def cmd_show(args) -> None:
     client = client_from(args)
     if args.what == "run":
@@ -306,6 +404,9 @@ def cmd_show(args) -> None:
             raise CliError("show episode needs RUN and SEED")
         episode = client.get(f"/runs/{args.id}/episodes/{args.seed}")
         emit_json(episode) if args.json else _print_episode(episode)
+    elif args.what == "session":
+        agent = client.get(f"/agent-sessions/{args.id}")
+        emit_json(agent) if args.json else _print_session(agent, False)
     else:
         version = client.get(f"/versions/{args.id}")
         emit_json(version) if args.json else print(version["source"], end="")
@@ -421,8 +522,37 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("leaderboard", parents=[common], help="released sealed results")
     p.add_argument("--csv", action="store_true", help="per-cell rows as CSV")
     p.set_defaults(func=cmd_leaderboard)
-    p = commands.add_parser("show", parents=[common], help="show a run, an episode or a version")
-    p.add_argument("what", choices=["run", "episode", "version"])
+    p = commands.add_parser("develop", parents=[common], help="a fresh agent develops a cell (admin)")
+    p.add_argument("cell")
+    p.add_argument("--model", required=True, help="an Anthropic model name")
+    p.add_argument("--limit", action="append", default=[], metavar="NAME=N",
+                   help="max_turns, max_output_tokens, max_wall_seconds, max_versions, max_dev_episodes")
+    p.add_argument("--wait", action="store_true")
+    p.add_argument("--poll", type=float, default=2.0, help=argparse.SUPPRESS)
+    p.set_defaults(func=cmd_develop)
+    p = commands.add_parser("sessions", parents=[common], help="agent sessions")
+    p.add_argument("--cell")
+    p.set_defaults(func=cmd_sessions)
+    p = commands.add_parser("campaign", parents=[common], help="develop many cells, seal them, print the leaderboard")
+    p.add_argument("--suite", required=True, help="metaworld or robosuite")
+    p.add_argument("--axes", default="stock", help="comma-separated: stock,pos,task")
+    p.add_argument("--arms", default="k0,k1,k3", help="comma-separated arms")
+    p.add_argument("--model", required=True)
+    p.add_argument("--concurrency", type=int, default=2)
+    p.add_argument("--limit", action="append", default=[], metavar="NAME=N")
+    p.add_argument("--no-seal", dest="seal", action="store_false")
+    p.add_argument("--poll", type=float, default=2.0, help=argparse.SUPPRESS)
+    p.set_defaults(func=cmd_campaign)
+    p = commands.add_parser("mcp", help="serve the cell's development tools over MCP (for any coding agent)")
+    p.add_argument("--url", help=f"the Encore server (ENCORE_URL; default {DEFAULT_URL})")
+    p.add_argument("--key", help="the agent key, for stdio (ENCORE_KEY)")
+    p.add_argument("--cell", help="the cell, if the key has several")
+    p.add_argument("--transport", choices=["stdio", "streamable-http"], default="stdio")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--port", type=int, default=8765)
+    p.set_defaults(func=cmd_mcp)
+    p = commands.add_parser("show", parents=[common], help="show a run, an episode, a version or an agent session")
+    p.add_argument("what", choices=["run", "episode", "version", "session"])
     p.add_argument("id", type=int)
     p.add_argument("seed", type=int, nargs="?")
     p.set_defaults(func=cmd_show)

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server.agents.models import AgentSession
 from server.auth.service import Principal
 from server.catalog.models import Cell
 from server.programs.models import ProgramVersion
@@ -57,6 +58,7 @@ def _result(session: Session, cell: Cell) -> CellResult:
                 tally[0] += bool(episode.success)
                 tally[1] += 1
     released = sealed is not None and sealed.finished_at is not None
+    agents = list(session.scalars(select(AgentSession).where(AgentSession.cell_id == cell.id)))
     scored = [e for e in sealed.episodes if e.state == "done"] if released else []
     return CellResult(
         cell=cell.id, suite=cell.task.suite_id, task=cell.task_id, axis=cell.axis, arm=cell.arm,
@@ -70,6 +72,8 @@ def _result(session: Session, cell: Cell) -> CellResult:
         versions=len(numbers), dev_episodes=sum(t[1] for t in by_version.values()),
         first_dev_success_version=min((v for v, t in by_version.items() if t[0]), default=None),
         dev_success_by_version=dict(sorted(by_version.items())),
+        agent_hours=round(sum(a.hours or 0 for a in agents), 4) if agents else None,
+        output_tokens=sum(a.output_tokens for a in agents) if agents else None,
     )
 
 

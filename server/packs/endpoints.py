@@ -1,8 +1,10 @@
 from __future__ import annotations
 
+import base64
 import hashlib
 import os
 import tempfile
+import threading
 from pathlib import Path
 
 from fastapi import APIRouter, Request
@@ -14,7 +16,7 @@ from server.catalog.models import Cell
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import Invalid, TooLarge
 from server.packs import service
-from server.packs.schemas import DemonstrationOut, IngestOut, PackOut
+from server.packs.schemas import AnalysisIn, AnalysisImage, AnalysisOut, DemonstrationOut, IngestOut, PackOut
 
 router = APIRouter(tags=["demonstrations and packs"])
 
@@ -102,3 +104,28 @@ def pack_file(cell_id: str, sha256: str, path: str, request: Request, session: S
     pack = service.pack_for(session, principal, cell_id, sha256)
     return Response(service.pack_file(_blobs(request), pack, path), media_type=MEDIA.get(Path(path).suffix,
                                                                                         "application/octet-stream"))
+
+
+MAX_ANALYSIS_CODE = 64 * 1024
+_analysis_lock = threading.Lock()  # one zygote serves the server's analysis runs, one at a time
+
+
+def _analysis_zygote(request: Request):
+    from sandbox.launcher import ZygoteClient
+
+    state = request.app.state
+    if getattr(state, "analysis_zygote", None) is None:
+        state.analysis_zygote = ZygoteClient()
+    return state.analysis_zygote
+
+
+@router.post("/cells/{cell_id}/packs/analysis", response_model=AnalysisOut)
+def analyze_packs(cell_id: str, body: AnalysisIn, request: Request, session: SessionDep, principal: PrincipalDep):
+    """Run Python on the cell's packs in the jail: they are the working directory (pack_0/, ...),
+    read-only. Printed output and images (show(array), or matplotlib figures) come back."""
+    if len(body.code.encode()) > MAX_ANALYSIS_CODE:
+        raise TooLarge(f"analysis code may be {MAX_ANALYSIS_CODE} bytes")
+    with _analysis_lock:
+        result = service.analyze(session, principal, _blobs(request), cell_id, body.code, _analysis_zygote(request))
+    return AnalysisOut(exit_reason=result.exit_reason, output=result.output, error=result.error,
+                       images=[AnalysisImage(name=n, png_base64=base64.b64encode(png).decode()) for n, png in result.images])

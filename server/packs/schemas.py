@@ -41,3 +41,19 @@ class IngestOut(BaseModel):
     file_sha256: str
     demonstrations: list[DemonstrationOut]
     cells: list[str]
+
+
+class AnalysisIn(BaseModel):
+    code: str
+
+
+class AnalysisImage(BaseModel):
+    name: str
+    png_base64: str
+
+
+class AnalysisOut(BaseModel):
+    exit_reason: str
+    output: str
+    error: str | None
+    images: list[AnalysisImage]

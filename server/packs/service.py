@@ -3,6 +3,7 @@ store the packs content-addressed, and attach them to the cells whose arm calls 
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import zipfile
@@ -150,6 +151,16 @@ def _write(archive: zipfile.ZipFile, name: str, data: bytes) -> None:
     info = zipfile.ZipInfo(name, date_time=(1980, 1, 1, 0, 0, 0))
     info.external_attr = 0o644 << 16
     archive.writestr(info, data)
+
+
+def analyze(session: Session, principal: Principal, blobs: BlobStore, cell_id: str, code: str, zygote):
+    """Run the caller's analysis code, jailed, with the cell's packs as a read-only working directory."""
+    from worker.analysis import run, workspace
+
+    packs = cell_packs_for(session, principal, cell_id)
+    key = hashlib.sha256("".join(p.sha256 for _, p in packs).encode()).hexdigest()[:24]
+    directory = workspace([(position, blobs.path(PACKS, p.sha256, ".zip")) for position, p in packs], key)
+    return run(zygote, code, directory)
 
 
 def list_demonstrations(session: Session, task_id: str) -> list[Demonstration]:

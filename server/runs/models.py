@@ -66,6 +66,7 @@ class Episode(Base):
     trace: Mapped[list | None] = mapped_column(JSONDoc)
     environment: Mapped[dict | None] = mapped_column(JSONDoc)  # simulator versions and jail profile
     timing: Mapped[dict | None] = mapped_column(JSONDoc)  # seconds: setup, physics, rendering, program, harness
+    video: Mapped[str | None] = mapped_column(String(64))  # sha256 of the scene camera's recording (blob "videos")
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
 
     run: Mapped[Run] = relationship(back_populates="episodes")

@@ -23,6 +23,7 @@ RESULT_FIELDS = (
     "success", "exit_reason", "steps", "sim_time", "wall_time", "calls", "error", "output", "trace", "environment",
     "timing",
 )
+OPTIONAL_RESULT_FIELDS = ("video",)  # absent from results of workers that record no video
 
 
 @dataclass(frozen=True)
@@ -106,7 +107,7 @@ def renew(factory: sessionmaker[Session], job: Job, lease_seconds: float) -> boo
 
 def record_result(factory: sessionmaker[Session], job: Job, result: dict) -> bool:
     """Write the episode's result once; False if this attempt no longer holds the lease."""
-    values = {name: result[name] for name in RESULT_FIELDS}
+    values = {name: result[name] for name in RESULT_FIELDS} | {name: result.get(name) for name in OPTIONAL_RESULT_FIELDS}
     with transaction(factory) as session:
         written = session.execute(
             update(Episode)

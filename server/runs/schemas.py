@@ -43,12 +43,13 @@ class EpisodeDetail(EpisodeOut):
     trace: list | None = None
     environment: dict | None = None
     timing: dict | None = None
+    video: str | None = Field(default=None, description="sha256 of the episode's video (WebM) from a scene camera")
     finished_at: datetime | None = None
 
     @classmethod
     def of(cls, e: Episode) -> "EpisodeDetail":
         return cls(**EpisodeOut.of(e).model_dump(), run=e.run_id, output=e.output, trace=e.trace,
-                   environment=e.environment, timing=e.timing, finished_at=e.finished_at)
+                   environment=e.environment, timing=e.timing, video=e.video, finished_at=e.finished_at)
 
 
 class RunOut(BaseModel):

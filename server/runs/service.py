@@ -28,6 +28,11 @@ def parse_seeds(spec: str | list[int] | None, band: range) -> list[int]:
     return sorted(set(seeds))
 
 
+def count_seeds(spec: str | list[int]) -> int:
+    """How many seeds a spec names (band checks are the server's when the run is made)."""
+    return len(set(_expand(spec) if isinstance(spec, str) else spec))
+
+
 def _expand(text: str) -> list[int]:
     seeds = []
     for part in filter(None, (p.strip() for p in text.split(","))):

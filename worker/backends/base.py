@@ -33,6 +33,7 @@ class Backend(abc.ABC):
         self.succeeded = False
         self.physics_seconds = 0.0
         self.observer = None  # called with each control step's action before it is applied (demonstrators)
+        self.step_hook = None  # called with the backend after each control step (the episode's video)
 
     @property
     def sim_time(self) -> float:
@@ -45,6 +46,8 @@ class Backend(abc.ABC):
         success = step_once()
         self.physics_seconds += time.perf_counter() - started
         self.steps += 1
+        if self.step_hook is not None:
+            self.step_hook(self)
         if success:
             self.succeeded = True
             raise EpisodeEnded("success")

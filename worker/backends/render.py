@@ -7,6 +7,7 @@ so contexts are kept per model *content* and reused by the next episode of the s
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 from collections import OrderedDict
 
@@ -14,8 +15,7 @@ import mujoco
 import numpy as np
 from mujoco import gl_context
 
-MAX_CONTEXTS = 4
-MAX_GEOMS = 10_000
+MAX_CONTEXTS = 8  # a task needs two (API frames and the episode video); workers switch between tasks
 
 
 def _content_key(model: mujoco.MjModel, size: int) -> str:
@@ -38,6 +38,8 @@ class _Contexts:
             gl.make_current()
             return gl, mjr
         gl = gl_context.GLContext(size, size)
+        if not self._cache:  # after mujoco's EGL module registered its own exit hook, so this runs first
+            atexit.register(self.free_all)
         gl.make_current()
         model.vis.quality.offsamples = 0  # read when the context is made: no multisampling
         mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
@@ -53,6 +55,14 @@ class _Contexts:
         return gl, mjr
 
 
+    def free_all(self) -> None:
+        while self._cache:
+            _, (gl, mjr) = self._cache.popitem()
+            gl.make_current()
+            mjr.free()
+            gl.free()
+
+
 _contexts = _Contexts()
 
 
@@ -64,7 +74,7 @@ class OffscreenRenderer:
             raise ValueError(f"{size}px frames exceed the model's offscreen buffer")
         self.model, self.size = model, size
         self.gl, self.mjr = _contexts.get(model, size)
-        self.scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
+        self.scene = mujoco.MjvScene(model, maxgeom=2 * (model.ngeom + model.nsite) + 500)  # room for decor
         self.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
         self.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self.option = mujoco.MjvOption()

@@ -13,6 +13,8 @@ happens here. Motions are ramped (at most MAX_SPEED_M per step, MAX_TURN_RAD per
 controller tracks a far target badly: the wrist torques saturate and the hand swings off its path.
 
 Cameras are rendered by our own CameraRig (visual geoms only, fast settings), never by robosuite.
+`render_state` draws a recorded flat state ([time, qpos, qvel]) of a demonstration the same way, after
+loading the demonstration's own MJCF (robomimic's per-demo `model_file`) where it differs from the env's.
 
 Scene overrides: {"layout": "pos"} moves the task objects (or fixtures) outside robosuite's default
 initial distribution, see LAYOUT_SHIFTS_M: the placement sampler's x/y ranges are shifted for Lift,
@@ -83,7 +85,7 @@ LAYOUT_SHIFTS_M: dict[str, tuple[float, float]] = {
     "PickPlaceCan": (-0.10, -0.05),
     "NutAssemblyRound": (0.10, 0.0),
     "Door": (-0.05, 0.10),
-    "TwoArmHandover": (-0.05, 0.15),
+    "TwoArmHandover": (0.20, 0.0),  # along the table: across it (y) the hammer falls off
 }
 LAYOUTS = ("pos",)
 
@@ -199,6 +201,8 @@ class RobosuiteBackend(Backend):
         # The pose each arm holds while it is not the one moving (world frame).
         self._hold = [self._world_pose(i) for i in range(len(self._parts))]
         self._rig: CameraRig | None = None
+        self._state_rigs: dict[int, CameraRig] = {}  # render_state's, by image size
+        self._model_file: str | None = None  # the MJCF loaded now, once asked for (render_state)
 
     # --- frames --------------------------------------------------------------------------------
     def _base(self) -> tuple[np.ndarray, np.ndarray]:
@@ -346,6 +350,42 @@ class RobosuiteBackend(Backend):
         self.env.step(action)
         return bool(self.env._check_success())
 
+    # --- recorded states -------------------------------------------------------------------------
+    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
+        """RGB views {camera: image} of a recorded flat state (robosuite's flattened MjSimState: time,
+        qpos, qvel), for demonstrations without images. A model_file (the demonstration's MJCF, as
+        robomimic files keep it per demo) that is not the model loaded now is loaded first, the way
+        robosuite's playback does it: objects are sized per episode, so a state only fits its own model."""
+        if model_file is not None and model_file != self._loaded_model_file():
+            # robosuite's own playback: asset paths re-rooted at this robosuite, then a deterministic reset
+            self.env.reset_from_xml_string(self.env.edit_model_xml(model_file))
+            self._model_file = model_file
+            self.model, self.data = self.env.sim.model._model, self.env.sim.data._data
+            self._hold = [self._world_pose(i) for i in range(len(self._parts))]
+            self._rig = None
+            self._state_rigs.clear()
+        state = np.asarray(state, dtype=np.float64)
+        expected = 1 + self.model.nq + self.model.nv
+        if state.shape != (expected,):
+            raise ValueError(f"a state of this {self.env_name} model has {expected} numbers (time, qpos, qvel), "
+                             f"not {state.size}: is it from another model? give its model_file")
+        missing = [cam for cam in cameras if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cam) < 0]
+        if missing:
+            raise ValueError(f"{self.env_name} has no camera {missing}; it has {', '.join(CAMERAS[self.env_name])}")
+        self.env.sim.set_state_from_flattened(state)
+        self.env.sim.forward()
+        rig = self._state_rigs.get(size)
+        if rig is None:
+            rig = self._state_rigs[size] = CameraRig(self.model, self.data, base_body=self.base_body, size=size)
+            rig.renderer.option.geomgroup[:] = VISUAL_GEOM_GROUPS  # as capture() draws them
+            rig.renderer.option.sitegroup[:] = 0
+        return {cam: rig.rgb(cam) for cam in cameras}
+
+    def _loaded_model_file(self) -> str:
+        if self._model_file is None:
+            self._model_file = self.env.sim.model.get_xml()
+        return self._model_file
+
     def versions(self) -> dict:
         return {"mujoco": mujoco.__version__, "robosuite": robosuite.__version__, "numpy": np.__version__}
 
@@ -353,6 +393,9 @@ class RobosuiteBackend(Backend):
         if self._rig is not None:
             self._rig.close()
             self._rig = None
+        for rig in self._state_rigs.values():
+            rig.close()
+        self._state_rigs.clear()
         self.env.close()
 
 

@@ -8,7 +8,8 @@ from server.catalog import builtin
 from worker.demos import hdf5
 
 DEMO_SEEDS_FROM = 1000  # far from the development (51-65) and sealed (1-50) bands
-DEMO_CAMERAS = {"metaworld": ["corner", "topview", "gripperPOV"]}
+DEMO_CAMERAS = {"metaworld": ["corner", "topview", "gripperPOV"], "robosuite": ["agentview", "robot0_eye_in_hand"]}
+TASK_DEMO_CAMERAS = {"rs.two-arm-handover": ["agentview", "robot0_eye_in_hand", "robot1_eye_in_hand"]}
 
 
 def task_by_id(task_id: str) -> builtin.TaskDef:
@@ -22,13 +23,18 @@ def backend_of(task: builtin.TaskDef) -> str:
     return next(s.backend for s in builtin.SUITES if s.id == task.suite_id)
 
 
+def demo_cameras(task: builtin.TaskDef) -> list[str]:
+    """The views a demonstration of the task records: its backend's, or the task's own where it has more arms."""
+    return list(TASK_DEMO_CAMERAS.get(task.id, DEMO_CAMERAS[backend_of(task)]))
+
+
 def record(task_id: str, count: int, path: Path, *, first_seed: int = DEMO_SEEDS_FROM, image_size: int = 128,
            max_attempts: int = 3) -> list[hdf5.Episode]:
     """Record `count` successful demonstrations (skipping seeds the demonstrator fails on)."""
     task = task_by_id(task_id)
     backend = backend_of(task)
     demonstrate = _demonstrator(backend)
-    cameras = DEMO_CAMERAS[backend]
+    cameras = demo_cameras(task)
     episodes, seed = [], first_seed
     while len(episodes) < count and seed < first_seed + count * max_attempts:
         episode = demonstrate(task.env_name, seed, cameras=cameras, image_size=image_size, max_steps=task.horizon)
@@ -45,6 +51,10 @@ def record(task_id: str, count: int, path: Path, *, first_seed: int = DEMO_SEEDS
 def _demonstrator(backend: str):
     if backend == "metaworld":
         from worker.demos.metaworld_expert import demonstrate
+
+        return demonstrate
+    if backend == "robosuite":
+        from worker.demos.robosuite_scripted import demonstrate
 
         return demonstrate
     raise ValueError(f"no demonstrator for the {backend} backend")

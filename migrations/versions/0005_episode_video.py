@@ -1,0 +1,23 @@
+"""episode video
+
+Revision ID: 0005
+Revises: 0004
+Create Date: 2026-12-12
+"""
+from alembic import op
+import sqlalchemy as sa
+
+revision = '0005'
+down_revision = '0004'
+branch_labels = None
+depends_on = None
+
+
+def upgrade() -> None:
+    with op.batch_alter_table('episodes', schema=None) as batch_op:
+        batch_op.add_column(sa.Column('video', sa.String(length=64), nullable=True))
+
+
+def downgrade() -> None:
+    with op.batch_alter_table('episodes', schema=None) as batch_op:
+        batch_op.drop_column('video')

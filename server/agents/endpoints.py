@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from server.agents import service
+from server.agents.schemas import SessionDetail, SessionIn, SessionOut
+from server.dependencies import AdminDep, PrincipalDep, SessionDep
+
+router = APIRouter(tags=["agent sessions"])
+
+
+@router.post("/cells/{cell_id}/agent-sessions", response_model=SessionOut, status_code=202)
+def start_session(cell_id: str, body: SessionIn, session: SessionDep, principal: AdminDep):
+    """Queue a fresh agent (Anthropic Messages API) to develop this cell; a runner picks it up."""
+    return SessionOut.of(service.create(session, principal, cell_id, body.model, body.limits))
+
+
+@router.get("/agent-sessions", response_model=list[SessionOut])
+def list_sessions(session: SessionDep, principal: PrincipalDep, cell: str | None = None):
+    return [SessionOut.of(a) for a in service.list_sessions(session, principal, cell)]
+
+
+@router.get("/agent-sessions/{session_id}", response_model=SessionDetail)
+def get_session(session_id: int, session: SessionDep, principal: PrincipalDep):
+    """The session with its transcript (images noted by size), token counts and cost."""
+    return SessionDetail.of(service.get(session, principal, session_id))
+
+
+@router.post("/agent-sessions/{session_id}/stop", response_model=SessionOut)
+def stop_session(session_id: int, session: SessionDep, principal: AdminDep):
+    return SessionOut.of(service.request_stop(session, principal, session_id))

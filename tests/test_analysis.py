@@ -1,0 +1,67 @@
+"""Analysis runs on a cell's packs: jailed, the packs read-only as the working directory, printed
+output and images back; writes, other files and other cells refused."""
+
+import base64
+
+import pytest
+
+from tests.conftest import auth
+
+API = "/api/v1"
+CELL = "mw.pick-place.stock.k3"
+
+
+@pytest.fixture
+def analyse(client, keys, pick_place_demos):
+    response = client.post(f"{API}/tasks/mw.pick-place/demonstrations", content=pick_place_demos.read_bytes(),
+                           headers={**auth(keys["admin"]), "content-type": "application/x-hdf5"})
+    assert response.status_code == 201
+    agent = client.post(f"{API}/keys", json={"role": "agent", "cells": [CELL]}, headers=auth(keys["admin"])).json()["key"]
+
+    def run(code, key=agent, cell=CELL):
+        return client.post(f"{API}/cells/{cell}/packs/analysis", json={"code": code}, headers=auth(key))
+
+    yield run
+    zygote = getattr(client.app.state, "analysis_zygote", None)
+    if zygote is not None:
+        zygote.close()
+
+
+def test_analysis_reads_the_packs_and_returns_output_and_images(analyse):
+    result = analyse(
+        "import json, os\nimport numpy as np\nimport matplotlib.pyplot as plt\n"
+        "print(sorted(os.listdir('.')))\n"
+        "events = json.load(open('pack_1/events.json'))['events']\n"
+        "print('events', [e['kind'] for e in events])\n"
+        "actions = np.load('pack_2/actions.npy')\nplt.plot(actions[:, 3])\n"
+        "show(np.full((4, 4, 3), 255, np.uint8), 'white')\n").json()
+    assert result["exit_reason"] == "returned", result
+    assert "['pack_0', 'pack_1', 'pack_2']" in result["output"] and "events ['close']" in result["output"]
+    assert [i["name"] for i in result["images"]] == ["white", "figure 1"]
+    assert base64.b64decode(result["images"][1]["png_base64"])[:4] == b"\x89PNG"
+
+
+ESCAPES = [
+    ("open('pack_0/pack.json', 'w').write('{}')", "jail_violation", None),
+    ("open('/etc/passwd').read()", "raised", "PermissionError"),
+    ("import os\nos.listdir('/work')", "raised", "PermissionError"),
+    ("import socket\nsocket.socket()", "jail_violation", None),
+    ("import os\nos.fork()", "jail_violation", None),
+    ("while True:\n    pass", "wall_clock", None),
+    ("1/0", "raised", "ZeroDivisionError"),
+]
+
+
+def test_analysis_is_jailed_and_scoped(analyse, keys, monkeypatch):
+    import worker.analysis
+
+    monkeypatch.setattr(worker.analysis, "WALL_SECONDS", 2.0)
+    for code, exit_reason, shown in ESCAPES:
+        result = analyse(code).json()
+        assert result["exit_reason"] == exit_reason, (code, result)
+        if shown:
+            assert shown in (result["error"] or ""), code
+        ok = analyse("import json\nprint(len(json.load(open('pack_0/pack.json'))['keyframes']) > 0)").json()
+        assert ok["output"] == "True\n"  # the next run is unaffected
+    assert analyse("print(1)", key=keys["other"]).status_code == 404
+    assert analyse("print(1)", cell="mw.drawer-open.stock.k3").status_code == 404

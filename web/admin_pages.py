@@ -1,0 +1,133 @@
+"""Admin pages: the workers and the queue (who runs what, leases, infrastructure failures), and the
+jail profile of this deployment."""
+
+from __future__ import annotations
+
+import threading
+from datetime import datetime, timezone
+
+from fastapi import APIRouter, Request
+
+from sandbox.jail import missing_from
+from server.runs import monitoring
+from web.access import page, signed_in
+from web.common import released
+from web.html import Safe, ago, badge, definition, esc, link, page as html_page, section, table, when
+
+router = APIRouter(include_in_schema=False)
+
+
+@router.get("/workers")
+@page
+def workers_page(request: Request):
+    with signed_in(request, admin=True) as (session, principal):
+        settings = request.app.state.settings
+        now = datetime.now(timezone.utc)
+        rows = []
+        for worker, episode, run in monitoring.workers(session):
+            stale = (now - worker.heartbeat_at).total_seconds() > max(settings.lease_seconds, 30)
+            doing = Safe('<span class="muted">idle</span>')
+            if episode is not None and run is not None:
+                doing = Safe(f'{link(f"/runs/{run.id}", f"run {run.id}")} seed {esc(episode.seed)} '
+                             f'({esc(run.kind)}{esc(_attempt(episode, run))})')
+            rows.append([worker.id, worker.host, worker.pid, when(worker.started_at),
+                         Safe(f'{esc(ago(worker.heartbeat_at, now))} {badge("stale", "bad") if stale else ""}'),
+                         doing, " + ".join((worker.info or {}).get("jail") or []) or "-"])
+        body = section("Workers", table(["worker", "host", "pid", "started", "heartbeat", "running", "jail"], rows),
+                       note="As each worker last reported itself; a heartbeat older than a lease is stale.")
+
+        counts = monitoring.queue_counts(session)
+        queue_rows = []
+        for kind, by_state in sorted(counts.items()):
+            finished = by_state.get("done", 0) + by_state.get("failed", 0)
+            failed = "-" if kind == "sealed" else by_state.get("failed", 0)
+            queue_rows.append([kind, by_state.get("queued", 0), by_state.get("leased", 0), finished, failed])
+        body += section("Queue", table(["runs", "queued", "leased", "finished", "failed (infrastructure)"], queue_rows,
+                                       cls="compact"),
+                        note="Episodes by state. Sealed bands count finished episodes only; their failures are "
+                             "released with each band.")
+
+        lease_rows = [[link(f"/runs/{x.run.id}", f"run {x.run.id}"), x.run.kind, link(f"/cells/{x.run.cell_id}", x.run.cell_id),
+                       x.episode.seed, x.episode.lease_owner, _attempt(x.episode, x.run).removeprefix(", attempt ") or "-",
+                       Safe(f"{when(x.episode.lease_expires_at)} ({esc(ago(x.episode.lease_expires_at, now))})")]
+                      for x in monitoring.leased(session)]
+        body += section("Leased episodes", table(["run", "kind", "cell", "seed", "owner", "attempt", "lease expires"],
+                                                 lease_rows))
+
+        failure_rows, hidden = [], {}
+        for x in monitoring.with_infrastructure_errors(session):
+            if not released(x.run):  # a sealed band's per-episode failures are released with it
+                hidden[x.run.id] = hidden.get(x.run.id, 0) + len(x.episode.infra_errors)
+                continue
+            last = x.episode.infra_errors[-1]
+            failure_rows.append([
+                link(f"/runs/{x.run.id}/episodes/{x.episode.seed}", f"run {x.run.id} seed {x.episode.seed}"),
+                x.run.kind, x.episode.state, len(x.episode.infra_errors), last.get("at", ""),
+                Safe(f'<details><summary>{esc(str(last.get("error", ""))[:120])}</summary>'
+                     f'<pre class="small">{esc(last.get("error", ""))}</pre></details>')])
+        notes = "".join(f'<p class="note">Sealed run {link(f"/runs/{run_id}", run_id)}: {n} infrastructure failure(s) '
+                        f'so far; which episodes, and why, is released with the band.</p>' for run_id, n in hidden.items())
+        body += section("Infrastructure failures",
+                        table(["episode", "kind", "state", "failures", "last at", "last error"], failure_rows)
+                        + Safe(notes),
+                        note="The worker, not the program, failed: the episode was retried, or failed after "
+                             f"{settings.max_attempts} attempts.")
+        return html_page("Workers and the queue", body, principal, active="/workers")
+
+
+def _attempt(episode, run) -> str:
+    """', attempt N', except within a sealed band before release (a retry would tell of a failure)."""
+    return f", attempt {episode.attempt}" if released(run) else ""
+
+
+_jail_lock = threading.Lock()
+_jail_report: dict | None = None
+
+
+def jail_report() -> dict:
+    """What a worker's zygote reports on this machine (probed once: it takes about a second)."""
+    global _jail_report
+    with _jail_lock:
+        if _jail_report is None:
+            from sandbox.launcher import ZygoteClient
+
+            zygote = ZygoteClient().start()
+            try:
+                _jail_report = {"profile": list(zygote.profile), "layers": list(zygote.layers),
+                                "probed_at": datetime.now(timezone.utc)}
+            finally:
+                zygote.close()
+        return _jail_report
+
+
+@router.get("/jail")
+@page
+def jail_page(request: Request):
+    with signed_in(request, admin=True) as (session, principal):
+        settings = request.app.state.settings
+        report = jail_report()
+        minimum = list(settings.jail_minimum)
+        missing = missing_from(report["profile"], minimum)
+        if not missing:
+            verdict = badge("sealed evaluation runs here", "good")
+        elif settings.jail_allow_weaker:
+            verdict = badge(f"lacks {', '.join(missing)}; allowed by ENCORE_JAIL_ALLOW_WEAKER", "running")
+        else:
+            verdict = badge(f"lacks {', '.join(missing)}: sealed evaluation is refused here", "bad")
+        body = definition([
+            ("profile", " + ".join(report["profile"])),
+            ("sealed minimum", ", ".join(minimum) + " (ENCORE_JAIL_MINIMUM)"),
+            ("weaker allowed", "yes" if settings.jail_allow_weaker else "no (ENCORE_JAIL_ALLOW_WEAKER)"),
+            ("verdict", verdict),
+            ("probed", when(report["probed_at"])),
+        ])
+        rows = [[layer.get("name"), badge("yes", "good") if layer.get("available") else badge("no", "bad"),
+                 "required" if layer.get("name") in minimum else "", layer.get("detail", "")]
+                for layer in report["layers"]]
+        body += section("Layers", table(["layer", "available", "sealed minimum", "detail"], rows),
+                        note="Applied in a freshly forked child before any program byte runs, in this order.")
+        worker_rows = [[w.id, " + ".join((w.info or {}).get("jail") or []) or "-",
+                        ", ".join(missing_from((w.info or {}).get("jail") or [], minimum)) or "none"]
+                       for w, _, _ in monitoring.workers(session)]
+        body += section("What each worker reported", table(["worker", "profile", "missing from the minimum"], worker_rows))
+        return html_page("Jail profile", body, principal, active="/jail")
