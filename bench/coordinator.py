@@ -2,12 +2,11 @@
 and their ratio, measured in the same run), and the coordinator's own cost per episode (claim, record,
 release) on SQLite and on PostgreSQL.
 
-    .venv/bin/python bench/coordinator.py [--postgres URL]
+    .venv/bin/python bench/coordinator.py   (PostgreSQL at ENCORE_TEST_POSTGRES_URL, as the tests use it)
 """
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
 import uuid
@@ -60,10 +59,6 @@ def overhead(url: str, episodes: int = 200) -> dict[str, float]:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--postgres", default="postgresql+psycopg://postgres@127.0.0.1:5432/test")
-    args = parser.parse_args()
-
     one, two = band_throughput(1), band_throughput(2)
     print("a 50-episode sealed band (pick-place reference program), local workers")
     print(f"  1 worker   {one:.2f} episodes/s")

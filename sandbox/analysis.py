@@ -10,11 +10,11 @@ from __future__ import annotations
 import io
 import linecache
 import sys
-import traceback
 
 import numpy as np
 
 from sandbox import protocol
+from sandbox.child import program_traceback
 
 ANALYSIS_FILENAME = "analysis.py"
 MAX_IMAGES = 8
@@ -80,8 +80,4 @@ def main(down_fd: int, up_fd: int, _frames_fd: int) -> None:
 
 
 def _traceback(exc: BaseException) -> str:
-    tb = traceback.TracebackException.from_exception(exc, lookup_lines=False)
-    frames = [f for f in tb.stack if f.filename == ANALYSIS_FILENAME]
-    tb.stack = traceback.StackSummary.from_list(
-        [(f.filename, f.lineno, f.name, linecache.getline(ANALYSIS_FILENAME, f.lineno).strip()) for f in frames])
-    return "".join(tb.format())
+    return program_traceback(exc, ANALYSIS_FILENAME)

@@ -108,13 +108,13 @@ def run_program(source: str, api: Api) -> tuple[str, str | None]:
     return "returned", None
 
 
-def program_traceback(exc: BaseException) -> str:
-    """The traceback restricted to the program's own frames."""
-    # Source lines are looked up for the program's frames only: other files cannot be opened in the jail.
+def program_traceback(exc: BaseException, filename: str = PROGRAM_FILENAME) -> str:
+    """The traceback restricted to the frames of `filename`, the code we were given."""
+    # Source lines are looked up for those frames only: other files cannot be opened in the jail.
     tb = traceback.TracebackException.from_exception(exc, lookup_lines=False)
-    frames = [f for f in tb.stack if f.filename == PROGRAM_FILENAME]
+    frames = [f for f in tb.stack if f.filename == filename]
     tb.stack = traceback.StackSummary.from_list(
-        [(f.filename, f.lineno, f.name, linecache.getline(PROGRAM_FILENAME, f.lineno).strip()) for f in frames])
+        [(f.filename, f.lineno, f.name, linecache.getline(filename, f.lineno).strip()) for f in frames])
     return "".join(tb.format())
 
 

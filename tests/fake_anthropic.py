@@ -15,7 +15,7 @@ import uvicorn
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 
-from tests.test_end_to_end import free_port
+from tests.live import free_port
 
 INPUT_TOKENS, OUTPUT_TOKENS = 1000, 50
 

@@ -6,17 +6,14 @@ from __future__ import annotations
 
 import asyncio
 import json
-import os
-import subprocess
 import sys
-import time
 
 import httpx
 import pytest
 
 from tests.conftest import EXAMPLES
 from tests.fake_anthropic import INPUT_TOKENS, OUTPUT_TOKENS, FakeMessagesAPI, last_result, last_version, tool_use
-from tests.test_end_to_end import _wait_until_up, encore, free_port
+from tests.live import LiveServer, encore
 
 pytestmark = pytest.mark.e2e
 CELL = "mw.pick-place.stock.k1"
@@ -44,27 +41,17 @@ def fake():
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory, fake, pick_place_demos):
-    tmp = tmp_path_factory.mktemp("agents")
-    env = {**os.environ, "ENCORE_DATA_DIR": str(tmp / "data"), "ANTHROPIC_API_KEY": "sk-ant-fake-key",
-           "ANTHROPIC_BASE_URL": fake.url, "ENCORE_AGENT_CONCURRENCY": "1"}
-    env.pop("ENCORE_DATABASE_URL", None)
-    port = free_port()
-    log = open(tmp / "serve.log", "w")
-    process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port),
-                                "--workers", "2"], env=env, stdout=log, stderr=subprocess.STDOUT)
+    live = LiveServer(tmp_path_factory.mktemp("agents"), ANTHROPIC_API_KEY="sk-ant-fake-key",
+                      ANTHROPIC_BASE_URL=fake.url, ENCORE_AGENT_CONCURRENCY="1").start()
     try:
-        _wait_until_up(f"http://127.0.0.1:{port}", process, tmp / "serve.log")
-        env["ENCORE_URL"] = f"http://127.0.0.1:{port}"
-        env["ENCORE_KEY"] = (tmp / "data" / "admin.key").read_text().strip()
-        uploaded = httpx.post(f"{env['ENCORE_URL']}/api/v1/tasks/mw.pick-place/demonstrations",
+        uploaded = httpx.post(f"{live.url}/api/v1/tasks/mw.pick-place/demonstrations",
                               content=pick_place_demos.read_bytes(), timeout=120,
-                              headers={"Authorization": f"Bearer {env['ENCORE_KEY']}", "content-type": "application/x-hdf5"})
+                              headers={"Authorization": f"Bearer {live.env['ENCORE_KEY']}",
+                                       "content-type": "application/x-hdf5"})
         assert uploaded.status_code == 201, uploaded.text
-        yield env
+        yield live.env
     finally:
-        process.terminate()
-        process.wait(30)
-        log.close()
+        live.stop()
 
 
 @pytest.fixture(scope="module")

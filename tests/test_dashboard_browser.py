@@ -7,9 +7,6 @@ under the test's tmp directory and copied to /tmp/encore-screenshots/."""
 import os
 import re
 import shutil
-import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -18,7 +15,7 @@ import httpx
 import pytest
 
 from tests.conftest import EXAMPLES, PICK_PLACE_CELL
-from tests.test_end_to_end import _wait_until_up, encore, free_port
+from tests.live import LiveServer, encore
 
 pytestmark = pytest.mark.e2e
 
@@ -35,26 +32,11 @@ if not os.path.exists(CHROMIUM):
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory):
-    tmp_path = tmp_path_factory.mktemp("dashboard-serve")
-    env = {**os.environ, "ENCORE_DATA_DIR": str(tmp_path / "data")}
-    env.pop("ENCORE_DATABASE_URL", None)
-    port = free_port()
-    log = open(tmp_path / "serve.log", "w")
-    process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port), "--workers", "2"],
-                               env=env, stdout=log, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
+    server = LiveServer(tmp_path_factory.mktemp("dashboard-serve")).start()
     try:
-        _wait_until_up(url, process, tmp_path / "serve.log")
-        env["ENCORE_URL"] = url
-        env["ENCORE_KEY"] = (tmp_path / "data" / "admin.key").read_text().strip()
-        yield env
+        yield server.env
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        log.close()
+        server.stop()
 
 
 class Shots:

@@ -2,80 +2,32 @@
 
 import json
 import os
-import signal
-import socket
-import subprocess
-import sys
-import time
 import uuid
 
-import httpx
 import pytest
 
 from tests.conftest import EXAMPLES, PG_SKIP, PICK_PLACE_CELL, create_postgres_schema, drop_postgres_schema
+from tests.live import LiveServer, encore
 
 pytestmark = pytest.mark.e2e
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def encore(*args, env, check=True) -> subprocess.CompletedProcess:
-    result = subprocess.run([sys.executable, "-m", "server.cli.main", *args], env=env, capture_output=True,
-                            text=True, timeout=300)
-    if check and result.returncode != 0:
-        raise AssertionError(f"encore {' '.join(args)} failed ({result.returncode}): {result.stderr}")
-    return result
-
-
 @pytest.fixture(scope="module", params=["sqlite", "postgresql"])
 def server(request, tmp_path_factory):
-    tmp_path = tmp_path_factory.mktemp(f"serve-{request.param}")
-    env = {**os.environ, "ENCORE_DATA_DIR": str(tmp_path / "data")}
-    env.pop("ENCORE_DATABASE_URL", None)
     schema = None
     if request.param == "postgresql":
         if PG_SKIP:
             pytest.skip(PG_SKIP)
         schema = f"encore_e2e_{uuid.uuid4().hex[:8]}"
-        env["ENCORE_DATABASE_URL"] = create_postgres_schema(schema)
-    port = free_port()
-    log = open(tmp_path / "serve.log", "w")
-    process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port),
-                                "--workers", "2"], env=env, stdout=log, stderr=subprocess.STDOUT)
-    url = f"http://127.0.0.1:{port}"
+    live = LiveServer(tmp_path_factory.mktemp(f"serve-{request.param}"),
+                      create_postgres_schema(schema) if schema else None).start()
     try:
-        _wait_until_up(url, process, tmp_path / "serve.log")
-        env["ENCORE_URL"] = url
-        env["ENCORE_KEY"] = (tmp_path / "data" / "admin.key").read_text().strip()
-        yield env
+        yield live.env
     finally:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(30)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        log.close()
+        status = live.stop()
         if schema:
             drop_postgres_schema(schema)
-    assert process.returncode == 0, (tmp_path / "serve.log").read_text()[-3000:]
-
-
-def _wait_until_up(url, process, log_path, timeout=90):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise AssertionError("encore serve exited:\n" + log_path.read_text()[-3000:])
-        try:
-            if httpx.get(f"{url}/api/v1/health", timeout=2).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.3)
-    raise AssertionError("encore serve did not come up:\n" + log_path.read_text()[-3000:])
+    assert status == 0, live.log()
 
 
 def test_an_agent_submits_the_example_and_sees_metaworld_judge_it(server):

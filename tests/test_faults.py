@@ -6,8 +6,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -17,43 +15,18 @@ from sqlalchemy import select
 from server.database import make_engine, make_sessionmaker
 from server.runs.models import Episode, Run
 from tests.conftest import PICK_PLACE_CELL
-from tests.test_end_to_end import _wait_until_up, encore, free_port
+from tests.live import LiveServer, encore
 from tests.test_escapes import children_of
 
 pytestmark = pytest.mark.e2e
 SLOW = "import time\n\ndef run(api):\n    time.sleep(0.4)\n    api.eef()\n"
 
 
-class Deployment:
-    """`encore serve` on a data directory, restartable, with short leases so that losses show quickly."""
+class Deployment(LiveServer):
+    """A restartable `encore serve`, with short leases so that losses show quickly."""
 
     def __init__(self, tmp_path: Path, database_url: str | None):
-        self.tmp_path = tmp_path
-        self.env = {**os.environ, "ENCORE_DATA_DIR": str(tmp_path / "data"), "ENCORE_LEASE_SECONDS": "2",
-                    "ENCORE_POLL_SECONDS": "0.05"}
-        self.env.pop("ENCORE_DATABASE_URL", None)
-        if database_url:
-            self.env["ENCORE_DATABASE_URL"] = database_url
-        self.url = database_url or f"sqlite:///{tmp_path / 'data' / 'encore.db'}"
-        self.process = None
-
-    def start(self) -> None:
-        port = free_port()
-        self.log = open(self.tmp_path / "serve.log", "a")
-        self.process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port),
-                                         "--workers", "2"], env=self.env, stdout=self.log, stderr=subprocess.STDOUT)
-        _wait_until_up(f"http://127.0.0.1:{port}", self.process, self.tmp_path / "serve.log")
-        self.env["ENCORE_URL"] = f"http://127.0.0.1:{port}"
-        self.env["ENCORE_KEY"] = (self.tmp_path / "data" / "admin.key").read_text().strip()
-
-    def stop(self, sig=signal.SIGINT) -> None:
-        self.process.send_signal(sig)
-        try:
-            self.process.wait(30)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-        self.log.close()
+        super().__init__(tmp_path, database_url, ENCORE_LEASE_SECONDS="2", ENCORE_POLL_SECONDS="0.05")
 
     def workers(self) -> list[int]:
         return children_of(self.process.pid)
@@ -62,14 +35,14 @@ class Deployment:
         return [z for w in self.workers() for z in children_of(w)]
 
     def sealed_band(self) -> int:
-        program = self.tmp_path / "slow.py"
+        program = self.directory / "slow.py"
         program.write_text(SLOW)
         version = json.loads(encore("submit", str(program), "--cell", PICK_PLACE_CELL, "--json", env=self.env).stdout)
         encore("freeze", str(version["id"]), env=self.env)
         return json.loads(encore("seal", PICK_PLACE_CELL, "--json", env=self.env).stdout)["id"]
 
     def episodes(self, run_id: int) -> list[Episode]:
-        engine = make_engine(self.url)
+        engine = make_engine(self.database_url)
         with make_sessionmaker(engine)() as session:
             rows = list(session.scalars(select(Episode).where(Episode.run_id == run_id).order_by(Episode.seed)))
             finished = session.get(Run, run_id).finished_at

@@ -9,7 +9,6 @@ without one it fails with a clear "unavailable" error, never a made-up answer.
 from __future__ import annotations
 
 import base64
-import io
 import os
 import re
 

@@ -1,0 +1,79 @@
+"""A live `encore serve` for end-to-end tests: started on a free port against a data directory (and
+PostgreSQL where asked), driven through the CLI, stopped with the interrupt a user would send."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def encore(*args, env, check=True) -> subprocess.CompletedProcess:
+    result = subprocess.run([sys.executable, "-m", "server.cli.main", *args], env=env, capture_output=True,
+                            text=True, timeout=300)
+    if check and result.returncode != 0:
+        raise AssertionError(f"encore {' '.join(args)} failed ({result.returncode}): {result.stderr}")
+    return result
+
+
+class LiveServer:
+    def __init__(self, directory: Path, database_url: str | None = None, workers: int = 2, **environment):
+        self.directory = directory
+        self.env = {**os.environ, "ENCORE_DATA_DIR": str(directory / "data"), **environment}
+        self.env.pop("ENCORE_DATABASE_URL", None)
+        if database_url:
+            self.env["ENCORE_DATABASE_URL"] = database_url
+        self.database_url = database_url or f"sqlite:///{directory / 'data' / 'encore.db'}"
+        self.worker_count = workers
+        self.process: subprocess.Popen | None = None
+        self.log_path = directory / "serve.log"
+
+    def start(self) -> "LiveServer":
+        port = free_port()
+        self._log = open(self.log_path, "a")
+        self.process = subprocess.Popen([sys.executable, "-m", "server.cli.main", "serve", "--port", str(port),
+                                         "--workers", str(self.worker_count)], env=self.env, stdout=self._log,
+                                        stderr=subprocess.STDOUT)
+        self.url = f"http://127.0.0.1:{port}"
+        self._wait_until_up()
+        self.env["ENCORE_URL"] = self.url
+        self.env["ENCORE_KEY"] = (self.directory / "data" / "admin.key").read_text().strip()
+        return self
+
+    def _wait_until_up(self, timeout: float = 90) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise AssertionError("encore serve exited:\n" + self.log_path.read_text()[-3000:])
+            try:
+                if httpx.get(f"{self.url}/api/v1/health", timeout=2).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.3)
+        raise AssertionError("encore serve did not come up:\n" + self.log_path.read_text()[-3000:])
+
+    def stop(self) -> int:
+        self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(30)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        self._log.close()
+        return self.process.returncode
+
+    def log(self) -> str:
+        return self.log_path.read_text()[-3000:]
