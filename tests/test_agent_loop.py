@@ -166,3 +166,30 @@ def test_the_mcp_server_over_stdio_and_a_key_of_another_cell(server):
     tools, denied = asyncio.run(session())
     assert len(tools.tools) == 7
     assert "this key has mw.drawer-open.stock.k0" in denied.content[0].text
+
+
+def test_the_dashboard_shows_the_session_and_its_transcript(developed, server):
+    cookies = {"encore_key": server["ENCORE_KEY"]}
+    page = httpx.get(f"{server['ENCORE_URL']}/agent-sessions/{developed['id']}", cookies=cookies, timeout=30)
+    assert page.status_code == 200
+    assert "calls <code>run_analysis</code>" in page.text and "frozen" in page.text and "0.0" in page.text
+    cell = httpx.get(f"{server['ENCORE_URL']}/cells/{CELL}", cookies=cookies, timeout=30)
+    assert f"/agent-sessions/{developed['id']}" in cell.text
+    listing = httpx.get(f"{server['ENCORE_URL']}/agent-sessions", cookies=cookies, timeout=30)
+    assert CELL in listing.text
+
+
+def test_an_admin_starts_an_agent_from_the_dashboard(server):
+    cookies = {"encore_key": server["ENCORE_KEY"]}
+    cell = "mw.drawer-open.stock.k0"
+    page = httpx.get(f"{server['ENCORE_URL']}/cells/{cell}", cookies=cookies, timeout=30)
+    assert "Start a fresh agent" in page.text
+    started = httpx.post(f"{server['ENCORE_URL']}/cells/{cell}/agent-sessions", cookies=cookies, timeout=30,
+                         data={"model": "claude-sonnet-4-5-test", "max_dev_episodes": "5", "max_versions": "2"})
+    assert started.status_code == 303 and started.headers["location"].startswith("/agent-sessions/")
+    session_id = int(started.headers["location"].rsplit("/", 1)[1])
+    stop = httpx.post(f"{server['ENCORE_URL']}/api/v1/agent-sessions/{session_id}/stop", timeout=30,
+                      headers={"Authorization": f"Bearer {server['ENCORE_KEY']}"})
+    assert stop.status_code in (200, 409)  # stopped, or it already ended
+    session = api(server, f"/agent-sessions/{session_id}").json()
+    assert session["limits"]["max_dev_episodes"] == 5 and session["cell"] == cell

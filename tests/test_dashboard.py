@@ -12,6 +12,7 @@ from datetime import datetime, timezone
 import numpy as np
 import pytest
 
+from server.agents.models import AgentSession
 from server.auth.models import ApiKey
 from server.blobs import BlobStore
 from server.database import transaction
@@ -80,19 +81,29 @@ def world(client, keys, sessions, settings):
     assert client.post(f"{API}/versions/{v2['id']}/freeze", headers=agent).status_code == 200
     sealed = client.post(f"{API}/cells/{PICK_PLACE_CELL}/seal", headers=auth(keys["admin"])).json()
     finish(sessions, 25, MARKER, media)
+    with transaction(sessions) as session:  # an agent session that developed the cell, as a runner leaves it
+        agent = AgentSession(cell_id=PICK_PLACE_CELL, model="claude-sonnet-4-5", limits={}, state="done",
+                             stop_reason="frozen", turns=2, output_tokens=120, frozen_version_id=v2["id"],
+                             transcript=[{"role": "user", "content": [{"type": "text", "text": "the brief"}]},
+                                         {"role": "assistant", "content": [{"type": "tool_use", "name": "freeze",
+                                                                            "input": {"version": v2["id"]}}]}])
+        session.add(agent)
+        session.flush()
+        agent_id = agent.id
     return {"v1": v1["id"], "v2": v2["id"], "dev": dev["id"], "sealed": sealed["id"], "video": media[0],
-            "frame": media[1]}
+            "frame": media[1], "agent": agent_id}
 
 
 def ids_for(world, run_id: int, seed: int, axis: str = "stock") -> dict:
     return {"cell_id": PICK_PLACE_CELL, "run_id": run_id, "version_id": world["v2"], "seed": seed,
-            "task_id": "mw.pick-place", "axis": axis, "sha256": "0" * 64, "name": f"{world['frame']}.jpg"}
+            "task_id": "mw.pick-place", "axis": axis, "sha256": "0" * 64, "name": f"{world['frame']}.jpg",
+            "session_id": world["agent"]}
 
 
 # --- every page x every kind of caller ---------------------------------------------------------------
 ADMIN_ONLY = {"/workers", "/jail"}
 PUBLIC = {"/signin", "/static/{name}"}
-TASK_WIDE = {"/", "/suites", "/cells", "/runs", "/leaderboard", "/tasks/{task_id}"}  # any key, scoped content
+TASK_WIDE = {"/", "/suites", "/cells", "/runs", "/agent-sessions", "/leaderboard", "/tasks/{task_id}"}  # scoped
 
 
 def expected(route: str, role: str) -> int:

@@ -41,11 +41,12 @@ class Deployment(LiveServer):
         encore("freeze", str(version["id"]), env=self.env)
         return json.loads(encore("seal", PICK_PLACE_CELL, "--json", env=self.env).stdout)["id"]
 
-    def episodes(self, run_id: int) -> list[Episode]:
+    def episodes(self, run_id: int) -> tuple[list[Episode], object]:
+        """The run's end (read first: the episodes read after it are at least as new) and its episodes."""
         engine = make_engine(self.database_url)
         with make_sessionmaker(engine)() as session:
-            rows = list(session.scalars(select(Episode).where(Episode.run_id == run_id).order_by(Episode.seed)))
             finished = session.get(Run, run_id).finished_at
+            rows = list(session.scalars(select(Episode).where(Episode.run_id == run_id).order_by(Episode.seed)))
         engine.dispose()
         return rows, finished
 

@@ -89,3 +89,24 @@ def test_oracle_phrase_matching():
     assert oracle._phrases("drawer handle bar") == ["drawer handle", "drawer"]  # most specific first
     with pytest.raises(PerceptionUnavailable):
         oracle.answer({}, "what?")
+
+
+def test_vqa_asks_a_vision_model_with_the_frame(monkeypatch):
+    """Through the real SDK, at a local fake of the Messages API."""
+    from tests.fake_anthropic import FakeMessagesAPI
+
+    answer = [lambda body: [{"type": "text", "text": "The puck is red."}]]
+    with FakeMessagesAPI(answer, overload_first=False) as fake:
+        monkeypatch.setenv("ANTHROPIC_API_KEY", "sk-ant-vision")
+        monkeypatch.setenv("ANTHROPIC_BASE_URL", fake.url)
+        backend = MetaWorldBackend("pick-place-v3", 51, horizon=500, cameras=["corner"], scene={})
+        try:
+            session = ApiSession(backend, {}, Perception(OBJECTS))
+            call(session, "capture", "corner")
+            assert call(session, "vqa", "What colour is the puck?") == "The puck is red."
+        finally:
+            backend.close()
+    (request,) = fake.requests
+    image, question = request["messages"][0]["content"]
+    assert image["type"] == "image" and image["source"]["media_type"] == "image/png"
+    assert question == {"type": "text", "text": "What colour is the puck?"}

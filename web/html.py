@@ -130,7 +130,8 @@ def short(sha: str | None, n: int = 12) -> str:
     return (sha or "")[:n]
 
 
-NAV = [("/", "Overview"), ("/suites", "Suites"), ("/cells", "Cells"), ("/runs", "Runs"), ("/leaderboard", "Leaderboard")]
+NAV = [("/", "Overview"), ("/suites", "Suites"), ("/cells", "Cells"), ("/runs", "Runs"), ("/agent-sessions", "Agents"),
+       ("/leaderboard", "Leaderboard")]
 ADMIN_NAV = [("/workers", "Workers"), ("/jail", "Jail")]
 ON = ' class="on"'
 

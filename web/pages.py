@@ -25,7 +25,8 @@ from server.programs import service as programs
 from server.runs import service as runs
 from server.runs.schemas import RunOut
 from server.runs import monitoring
-from web import admin_pages, charts, run_pages, startframes
+from server.agents import service as agent_sessions
+from web import admin_pages, agent_pages, charts, run_pages, startframes
 from web.access import COOKIE, COOKIE_MAX_AGE, acting, page, safe_next, same_origin, signed_in
 from web.common import VersionNumbers, live_events, progress, run_attrs, runs_table, seeds_text
 from web.highlight import code_block, diff_block
@@ -35,6 +36,7 @@ from web.html import (Safe, badge, definition, esc, form, link, page as html_pag
 router = APIRouter(include_in_schema=False)
 router.include_router(run_pages.router)
 router.include_router(admin_pages.router)
+router.include_router(agent_pages.router)
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {".css": "text/css; charset=utf-8", ".js": "text/javascript; charset=utf-8", ".svg": "image/svg+xml"}
@@ -256,6 +258,13 @@ def cell_page(cell_id: str, request: Request):
                                           + ("This cell's arm gets no demonstrations." if cell.arm == "k0" else
                                              "No demonstrations have been uploaded for this task yet.") + "</p>"),
                             anchor="packs")
+        sessions = agent_sessions.list_sessions(session, principal, cell.id)
+        agent_body = agent_pages.sessions_table(sessions)
+        if principal.is_admin and cell.frozen_version_id is None and not any(a.state in ("queued", "running")
+                                                                             for a in sessions):
+            agent_body += agent_pages.start_form(cell.id)
+        body += section("Agent sessions", agent_body, anchor="agents",
+                        note="A fresh agent per session, developing this cell through its tools until it freezes.")
         body += section("Brief", Safe(f'<details><summary>What this cell\'s agent is told</summary>'
                                       f'<pre class="output">{esc(brief.render(cell, cell_packs))}</pre></details>'),
                         anchor="brief")
