@@ -30,7 +30,7 @@ BOOTSTRAP = (
     "import sys\n"
     f"sys.path.insert(0, {ROOT!r})\n"
     "from sandbox import zygote\n"
-    "zygote.main(int(sys.argv[1]))\n"
+    "zygote.main(int(sys.argv[1]), sys.argv[2])\n"
 )
 ENVIRONMENT = {
     "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
@@ -98,8 +98,10 @@ class ProgramProcess:
 
 
 class ZygoteClient:
-    def __init__(self, python: str = sys.executable):
-        self.python = python
+    """A zygote of `role` "programs" (policy programs) or "analysis" (agents' analysis code)."""
+
+    def __init__(self, python: str = sys.executable, role: str = "programs"):
+        self.python, self.role = python, role
         self.process: subprocess.Popen | None = None
         self.control: socket.socket | None = None
         self.profile: list[str] = []
@@ -110,7 +112,7 @@ class ZygoteClient:
         ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         config = Path(tempfile.gettempdir()) / f"encore-mpl-{os.getuid()}"  # matplotlib's font cache
         config.mkdir(mode=0o700, exist_ok=True)
-        self.process = subprocess.Popen([self.python, "-I", "-c", BOOTSTRAP, str(theirs.fileno())],
+        self.process = subprocess.Popen([self.python, "-I", "-c", BOOTSTRAP, str(theirs.fileno()), self.role],
                                         pass_fds=[theirs.fileno()], env={**ENVIRONMENT, "MPLCONFIGDIR": str(config)},
                                         cwd="/",
                                         stdin=subprocess.DEVNULL, start_new_session=True)

@@ -24,10 +24,11 @@ OPTIONAL = frozenset({"scipy", "scipy.ndimage", "scipy.spatial", "scipy.spatial.
 ANALYSIS_MODULES = ("matplotlib", "matplotlib.pyplot", "io", "sandbox.analysis")
 
 
-def preload() -> list[str]:
-    """Import every allowed module that is installed; returns the ones that are."""
+def preload(analysis: bool = False) -> list[str]:
+    """Import every allowed module that is installed (and, for an analysis zygote, the plotting ones);
+    returns the ones that are. A program zygote stays lean: forking it costs less."""
     loaded = []
-    for name in sorted(ALLOWED_IMPORTS) + list(RUNTIME_MODULES) + list(ANALYSIS_MODULES):
+    for name in sorted(ALLOWED_IMPORTS) + list(RUNTIME_MODULES) + list(ANALYSIS_MODULES if analysis else ()):
         try:
             importlib.import_module(name)
         except ImportError:

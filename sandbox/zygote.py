@@ -33,11 +33,11 @@ def _send(control: socket.socket, message: dict) -> None:
 
 
 class Zygote:
-    def __init__(self, control: socket.socket, plan: jail.Plan | None = None):
-        self.control = control
+    def __init__(self, control: socket.socket, plan: jail.Plan | None = None, role: str = "programs"):
+        self.control, self.role = control, role
         self.children: dict[int, tuple[int, list]] = {}  # pidfd -> (pid, cgroups)
         self.spawned = 0
-        loaded = policy.preload()
+        loaded = policy.preload(analysis=role == "analysis")
         import numpy as np  # noqa: F401  (loaded by preload; named here for the reseeding below)
 
         self.np = np
@@ -77,6 +77,8 @@ class Zygote:
 
     def _spawn(self, limits: jail.Limits, fds: list[int], workspace: str | None) -> int:
         down, up, output, frames = fds
+        if (workspace is not None) != (self.role == "analysis"):
+            raise ValueError(f"this zygote runs {self.role} only")
         if workspace is not None and not os.path.isdir(workspace):
             raise ValueError("the workspace is not a directory")
         self.spawned += 1
@@ -107,10 +109,12 @@ class Zygote:
         except BaseException as exc:
             os.write(2, f"jail setup failed: {exc}\n".encode())
             os._exit(jail.JAIL_SETUP_FAILED)
-        from sandbox import analysis, child
-
         try:
-            (analysis.main if workspace else child.main)(down, up, frames)
+            if workspace:  # preloaded by an analysis zygote: importing it opens no file
+                from sandbox.analysis import main
+            else:
+                from sandbox.child import main
+            main(down, up, frames)
         finally:
             os._exit(0)
 
@@ -140,8 +144,8 @@ def _text_stream(fd: int) -> io.TextIOWrapper:
                             line_buffering=True)
 
 
-def main(control_fd: int) -> None:
+def main(control_fd: int, role: str = "programs") -> None:
     ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)  # die with the worker
     control = socket.socket(fileno=control_fd)
-    Zygote(control).serve()
+    Zygote(control, role=role).serve()
     sys.exit(0)

@@ -115,7 +115,7 @@ def _analysis_zygote(request: Request):
 
     state = request.app.state
     if getattr(state, "analysis_zygote", None) is None:
-        state.analysis_zygote = ZygoteClient()
+        state.analysis_zygote = ZygoteClient(role="analysis")
     return state.analysis_zygote
 
 
