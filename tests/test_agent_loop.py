@@ -193,3 +193,15 @@ def test_an_admin_starts_an_agent_from_the_dashboard(server):
     assert stop.status_code in (200, 409)  # stopped, or it already ended
     session = api(server, f"/agent-sessions/{session_id}").json()
     assert session["limits"]["max_dev_episodes"] == 5 and session["cell"] == cell
+
+
+def test_a_campaign_develops_cells_seals_them_and_prints_the_leaderboard(server):
+    result = encore("campaign", "--suite", "metaworld", "--tasks", "mw.pick-place", "--axes", "stock",
+                    "--arms", "k0,k3", "--model", "claude-sonnet-4-5-test", "--concurrency", "2", "--json", env=server)
+    board = json.loads(result.stdout)
+    rows = {c["cell"]: c for c in board["cells"]}
+    for cell in ("mw.pick-place.stock.k0", "mw.pick-place.stock.k3"):
+        assert rows[cell]["sealed_state"] == "released" and rows[cell]["episodes"] == 50
+        assert rows[cell]["output_tokens"] == 8 * OUTPUT_TOKENS
+    assert "developing 2 cells, 2 at a time" in result.stderr and "sealing 2 frozen cells" in result.stderr
+    assert any(p["arm"] == "k0" and p["versus"] == "k3" for p in board["paired"])

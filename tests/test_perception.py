@@ -110,3 +110,50 @@ def test_vqa_asks_a_vision_model_with_the_frame(monkeypatch):
     image, question = request["messages"][0]["content"]
     assert image["type"] == "image" and image["source"]["media_type"] == "image/png"
     assert question == {"type": "text", "text": "What colour is the puck?"}
+
+
+def test_a_model_server_can_stand_in_for_the_oracle():
+    """ENCORE_PERCEPTION_URL: sam3 and ground are asked of a model server over HTTP."""
+    import base64
+    import threading
+    import time
+
+    import cv2
+    import uvicorn
+    from fastapi import FastAPI
+
+    from tests.live import free_port
+
+    seen = []
+    app = FastAPI()
+
+    @app.post("/ground")
+    def ground(body: dict):
+        seen.append(("ground", body["query"], base64.b64decode(body["image_png_base64"])[:4]))
+        return {"results": [{"label": "puck", "score": 0.9, "box": [10, 20, 30, 40]}]}
+
+    @app.post("/sam3")
+    def sam3(body: dict):
+        mask = np.zeros((256, 256), np.uint8)
+        mask[20:40, 10:30] = 255
+        return {"results": [{"label": "puck", "score": 0.8,
+                             "mask_png_base64": base64.b64encode(cv2.imencode(".png", mask)[1].tobytes()).decode()}]}
+
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.05)
+    backend = MetaWorldBackend("pick-place-v3", 51, horizon=500, cameras=["corner"], scene={})
+    try:
+        session = ApiSession(backend, {}, Perception(OBJECTS, environ={"ENCORE_PERCEPTION_URL": f"http://127.0.0.1:{port}"}))
+        call(session, "capture", "corner")
+        assert call(session, "ground", "puck") == [{"label": "puck", "score": 0.9, "box": [10, 20, 30, 40]}]
+        (mask,) = call(session, "sam3", "puck")
+        assert mask["mask"].sum() == 400 and mask["score"] == 0.8
+    finally:
+        backend.close()
+        server.should_exit = True
+        thread.join(10)
+    assert seen == [("ground", "puck", b"\x89PNG")]

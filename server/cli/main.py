@@ -353,8 +353,10 @@ def cmd_campaign(args) -> None:
     client = client_from(args)
     arms, axes = set(args.arms.split(",")), set(args.axes.split(","))
     suite_of = {t["id"]: t["suite"] for t in client.get("/tasks")}
+    tasks = set(args.tasks.split(",")) if args.tasks else None
     cells = [c["id"] for c in client.get("/cells") if suite_of[c["task"]] == args.suite
-             and c["arm"] in arms and c["axis"] in axes and c["frozen_version"] is None]
+             and (tasks is None or c["task"] in tasks) and c["arm"] in arms and c["axis"] in axes
+             and c["frozen_version"] is None]
     if not cells:
         raise CliError("no unfrozen cells match")
     pending, active, done = list(cells), {}, []
@@ -535,6 +537,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_sessions)
     p = commands.add_parser("campaign", parents=[common], help="develop many cells, seal them, print the leaderboard")
     p.add_argument("--suite", required=True, help="metaworld or robosuite")
+    p.add_argument("--tasks", help="comma-separated task ids (default: every task of the suite)")
     p.add_argument("--axes", default="stock", help="comma-separated: stock,pos,task")
     p.add_argument("--arms", default="k0,k1,k3", help="comma-separated arms")
     p.add_argument("--model", required=True)
