@@ -7,6 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
+import threading
 
 import h5py
 import numpy as np
@@ -105,6 +106,31 @@ def test_states_without_images_are_rendered_by_the_tasks_backend(pick_place_demo
     assert [k["t"] for k in pack_json(pack)["keyframes"]] == [k["t"] for k in pack_json(full_pack(pick_place_demos))["keyframes"]]
 
 
+def test_views_are_drawn_in_two_threads_at_once(pick_place_demos):
+    """The server distils uploads in its request threads: each keeps its own GL contexts."""
+    demo = read(pick_place_demos).demos[0]
+    first_drew, both_drew, drawn = threading.Event(), threading.Barrier(2, timeout=60), []
+
+    def draw(second: bool):
+        renderer = StateRenderer("metaworld", "pick-place-v3", size=32)
+        try:
+            if second:
+                first_drew.wait(60)  # the first thread now holds the context this model's views would reuse
+            renderer.views(demo, [0])
+            first_drew.set()
+            both_drew.wait()
+            drawn.append(renderer.views(demo, [1])[1]["corner"].shape)
+        finally:
+            renderer.close()
+
+    threads = [threading.Thread(target=draw, args=(second,)) for second in (False, True)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert drawn == [(32, 32, 3)] * 2
+
+
 def libero_style(source, target):
     """The same demonstrations under LIBERO's key spellings, with LIBERO's attributes."""
     shutil.copy(source, target)
@@ -158,6 +184,12 @@ def test_a_file_with_states_and_actions_only_is_read(pick_place_demos, tmp_path)
     finally:
         renderer.close()
     assert [k["t"] for k in pack_json(pack)["keyframes"]][0] == 0 and "events.json" in pack.files
+    # each arm's signals are read back from the replayed states: the path the demonstrator observed
+    observed = read(pick_place_demos).demos[0].arms["robot0"]
+    path = json.loads(pack.files["state_path.json"])
+    replayed = np.array(path["arms"]["robot0"]["eef_pos"])
+    assert np.abs(replayed - observed.eef_pos[path["t"]]).max() < 0.003
+    assert np.abs(np.array(path["arms"]["robot0"]["gripper_width"]) - observed.gripper_width[path["t"]]).max() < 0.003
 
 
 @pytest.mark.parametrize("content,message", [

@@ -96,6 +96,7 @@ def cmd_packs_build(args) -> None:
     from worker.demos.record import backend_of, task_by_id
     from worker.distill.pack import build
     from worker.distill.reader import DemoFileError, read
+    from worker.distill.render import StateRenderer, needs_replay
 
     try:
         task = task_by_id(args.task)
@@ -109,9 +110,7 @@ def cmd_packs_build(args) -> None:
             except DemoFileError as exc:
                 raise CliError(f"{path}: {exc}") from None
             for demo in demo_file.demos:
-                if not demo.images and renderer is None:
-                    from worker.distill.render import StateRenderer
-
+                if needs_replay(demo) and renderer is None:
                     renderer = StateRenderer(backend_of(task), task.env_name)
                 pack = build(demo_file, demo, intent=task.intent, variant=args.variant, renderer=renderer)
                 if args.out:

@@ -56,9 +56,10 @@ def _read(task: Task, upload: Path):
 
 
 def _renderer(task: Task, demo_file):
-    if all(demo.images for demo in demo_file.demos):
+    from worker.distill.render import StateRenderer, needs_replay
+
+    if not any(needs_replay(demo) for demo in demo_file.demos):
         return None
-    from worker.distill.render import StateRenderer
 
     return StateRenderer(task.suite.backend, task.env_name)
 

@@ -98,9 +98,19 @@ class Backend(abc.ABC):
     @abc.abstractmethod
     def act(self, action: list[float]) -> None: ...
 
+    # --- recorded states (demonstrations without images or robot observations) -------------------
+    def load_state(self, state: np.ndarray, model_file: str | None = None) -> None:
+        """Put the simulator in a recorded flat state (time, qpos, qvel), kinematics up to date."""
+        raise NotImplementedError(f"{type(self).__name__} cannot load recorded states")
+
     def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
-        """RGB views {camera: image} of a recorded flat simulator state (demonstrations without images)."""
+        """RGB views {camera: image} of a recorded flat simulator state."""
         raise NotImplementedError(f"{type(self).__name__} cannot render recorded states")
+
+    def robot_observation(self) -> dict[str, np.ndarray]:
+        """The robot's own signals now, under robomimic's observation keys (robot{i}_eef_pos, _eef_quat,
+        _gripper_qpos, _joint_pos): what a demonstration records, in the same frames the API uses."""
+        raise NotImplementedError(f"{type(self).__name__} cannot report robot observations")
 
     @abc.abstractmethod
     def versions(self) -> dict: ...

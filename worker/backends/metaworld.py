@@ -32,6 +32,7 @@ JAW_OPEN_M = 0.0943  # pad-to-pad distance, measured on 3.1.1
 JAW_RIGHT_TRAVEL_M = 0.04
 JAW_LEFT_TRAVEL_M = 0.03
 ACTUATOR_KP = 400.0
+ARM_JOINTS = [f"right_j{i}" for i in range(7)]
 
 
 class MetaWorldBackend(Backend):
@@ -136,16 +137,28 @@ class MetaWorldBackend(Backend):
         _obs, _reward, _terminated, _truncated, info = self.env.step(action)
         return bool(info["success"])
 
-    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
-        """RGB views of a recorded flat state (time, qpos, qvel), for demonstrations without images."""
+    def load_state(self, state: np.ndarray, model_file: str | None = None) -> None:
+        """Put the sim in a recorded flat state (time, qpos, qvel) with its kinematics up to date."""
         nq, nv = self.model.nq, self.model.nv
         if len(state) != 1 + nq + nv:
             raise ValueError(f"a {self.env.__class__.__name__} state has {1 + nq + nv} numbers, not {len(state)}")
         self.data.qpos[:], self.data.qvel[:] = state[1:1 + nq], state[1 + nq:]
         mujoco.mj_forward(self.model, self.data)
+
+    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
+        self.load_state(state)
         rig = self._rigs.get(size) or self._rigs.setdefault(size, CameraRig(self.model, self.data, base_body="base",
                                                                             size=size))
         return {cam: rig.rgb(cam) for cam in cameras}
+
+    def robot_observation(self) -> dict[str, np.ndarray]:
+        eef = self.eef()
+        return {
+            "robot0_eef_pos": eef["pos"],
+            "robot0_eef_quat": eef["quat"],
+            "robot0_gripper_qpos": np.array([self.data.joint("r_close").qpos[0], self.data.joint("l_close").qpos[0]]),
+            "robot0_joint_pos": np.array([self.data.joint(j).qpos[0] for j in ARM_JOINTS]),
+        }
 
     def versions(self) -> dict:
         return {

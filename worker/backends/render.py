@@ -3,12 +3,17 @@
 Making a render context uploads the model's meshes and textures (~0.4 s with llvmpipe) and the first
 frame compiles shaders (~0.4 s more). Every seed of a task builds a new MjModel from the same assets,
 so contexts are kept per model *content* and reused by the next episode of the same task.
+
+An EGL context can be current in one thread only, so each thread keeps its own (the server distils
+uploads in its request threads). At exit the main thread frees its own; contexts still bound to a
+live thread are left for the process's end to reclaim.
 """
 
 from __future__ import annotations
 
 import atexit
 import hashlib
+import threading
 from collections import OrderedDict
 
 import mujoco
@@ -26,7 +31,7 @@ def _content_key(model: mujoco.MjModel, size: int) -> str:
     return f"{size}:{digest.hexdigest()}"
 
 
-class _Contexts:
+class _Contexts(threading.local):
     def __init__(self):
         self._cache: OrderedDict[str, tuple] = OrderedDict()
 
@@ -39,7 +44,7 @@ class _Contexts:
             return gl, mjr
         gl = gl_context.GLContext(size, size)
         if not self._cache:  # after mujoco's EGL module registered its own exit hook, so this runs first
-            atexit.register(self.free_all)
+            atexit.register(self.free_all)  # a thread-local: at exit this frees the main thread's contexts
         gl.make_current()
         model.vis.quality.offsamples = 0  # read when the context is made: no multisampling
         mjr = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
@@ -53,7 +58,6 @@ class _Contexts:
             old_gl.free()
         gl.make_current()
         return gl, mjr
-
 
     def free_all(self) -> None:
         while self._cache:

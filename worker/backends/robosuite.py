@@ -187,6 +187,7 @@ class RobosuiteBackend(Backend):
                     raise ValueError(f"{env_name}: only Panda grippers are supported, got {type(gripper).__name__}")
                 split = robot.composite_controller._action_split_indexes
                 self._parts.append({
+                    "robot": robot,
                     "gripper": gripper,
                     "site": gripper.important_sites["grip_site"],
                     "joints": list(gripper.joints),
@@ -351,11 +352,11 @@ class RobosuiteBackend(Backend):
         return bool(self.env._check_success())
 
     # --- recorded states -------------------------------------------------------------------------
-    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
-        """RGB views {camera: image} of a recorded flat state (robosuite's flattened MjSimState: time,
-        qpos, qvel), for demonstrations without images. A model_file (the demonstration's MJCF, as
-        robomimic files keep it per demo) that is not the model loaded now is loaded first, the way
-        robosuite's playback does it: objects are sized per episode, so a state only fits its own model."""
+    def load_state(self, state: np.ndarray, model_file: str | None = None) -> None:
+        """Put the sim in a recorded flat state (robosuite's flattened MjSimState: time, qpos, qvel). A
+        model_file (the demonstration's MJCF, as robomimic files keep it per demo) that is not the model
+        loaded now is loaded first, the way robosuite's playback does it: objects are sized per episode,
+        so a state only fits its own model."""
         if model_file is not None and model_file != self._loaded_model_file():
             # robosuite's own playback: asset paths re-rooted at this robosuite, then a deterministic reset
             self.env.reset_from_xml_string(self.env.edit_model_xml(model_file))
@@ -369,17 +370,29 @@ class RobosuiteBackend(Backend):
         if state.shape != (expected,):
             raise ValueError(f"a state of this {self.env_name} model has {expected} numbers (time, qpos, qvel), "
                              f"not {state.size}: is it from another model? give its model_file")
+        self.env.sim.set_state_from_flattened(state)
+        self.env.sim.forward()
+
+    def render_state(self, state: np.ndarray, cameras: list[str], size: int, model_file: str | None = None) -> dict:
+        self.load_state(state, model_file)
         missing = [cam for cam in cameras if mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, cam) < 0]
         if missing:
             raise ValueError(f"{self.env_name} has no camera {missing}; it has {', '.join(CAMERAS[self.env_name])}")
-        self.env.sim.set_state_from_flattened(state)
-        self.env.sim.forward()
         rig = self._state_rigs.get(size)
         if rig is None:
             rig = self._state_rigs[size] = CameraRig(self.model, self.data, base_body=self.base_body, size=size)
             rig.renderer.option.geomgroup[:] = VISUAL_GEOM_GROUPS  # as capture() draws them
             rig.renderer.option.sitegroup[:] = 0
         return {cam: rig.rgb(cam) for cam in cameras}
+
+    def robot_observation(self) -> dict[str, np.ndarray]:
+        obs = {}
+        for i, part in enumerate(self._parts):
+            eef = self.eef(i)
+            obs[f"robot{i}_eef_pos"], obs[f"robot{i}_eef_quat"] = eef["pos"], eef["quat"]
+            obs[f"robot{i}_gripper_qpos"] = np.array([self.data.joint(j).qpos[0] for j in part["joints"]])
+            obs[f"robot{i}_joint_pos"] = self.data.qpos[part["robot"]._ref_arm_joint_pos_indexes].copy()
+        return obs
 
     def _loaded_model_file(self) -> str:
         if self._model_file is None:

@@ -10,7 +10,6 @@ from worker.backends.cameras import CameraRig
 from worker.backends.metaworld import MetaWorldBackend
 from worker.demos.hdf5 import Episode
 
-ARM_JOINTS = [f"right_j{i}" for i in range(7)]
 SETTLE_STEPS = 5  # recorded after success, so that the end state is in the demonstration
 
 
@@ -19,14 +18,7 @@ def flat_state(model, data) -> np.ndarray:
 
 
 def observe(backend: MetaWorldBackend, rig: CameraRig, cameras: list[str]) -> dict[str, np.ndarray]:
-    data = backend.data
-    eef = backend.eef()
-    obs = {
-        "robot0_eef_pos": eef["pos"],
-        "robot0_eef_quat": eef["quat"],
-        "robot0_gripper_qpos": np.array([data.joint("r_close").qpos[0], data.joint("l_close").qpos[0]]),
-        "robot0_joint_pos": np.array([data.joint(j).qpos[0] for j in ARM_JOINTS]),
-    }
+    obs = backend.robot_observation()
     for cam in cameras:
         obs[f"{cam}_image"] = np.flipud(rig.rgb(cam))  # row 0 at the bottom, as robosuite stores images
     return obs

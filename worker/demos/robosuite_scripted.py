@@ -99,7 +99,6 @@ class _Recorder:
 
     def __init__(self, backend: RobosuiteBackend, cameras: list[str], image_size: int, episode: Episode):
         self.backend, self.cameras, self.episode = backend, cameras, episode
-        env = backend.env
         # Views are drawn from a copy of the recorded state with its kinematics brought up to date: after
         # env.step the sim's positions lag its state by one physics substep (robosuite steps last), and
         # updating the sim itself would nudge the physics. So a view is what render_state draws of the state.
@@ -109,18 +108,10 @@ class _Recorder:
             self.rig = CameraRig(backend.model, self.view_data, base_body=backend.base_body, size=image_size)
             self.rig.renderer.option.geomgroup[:] = VISUAL_GEOM_GROUPS  # visual geoms only, like capture()
             self.rig.renderer.option.sitegroup[:] = 0
-        self.arms = [(f"robot{i}", part) for i, part in enumerate(backend._parts)]
-        self.joint_addresses = [list(robot._ref_joint_pos_indexes) for robot in env.robots]
 
     def observe(self) -> dict[str, np.ndarray]:
         b = self.backend
-        obs = {}
-        for i, (prefix, part) in enumerate(self.arms):
-            eef = b.eef(i)
-            obs[f"{prefix}_eef_pos"] = eef["pos"]
-            obs[f"{prefix}_eef_quat"] = eef["quat"]
-            obs[f"{prefix}_gripper_qpos"] = np.array([b.data.joint(j).qpos[0] for j in part["joints"]])
-            obs[f"{prefix}_joint_pos"] = b.data.qpos[self.joint_addresses[i]].copy()
+        obs = b.robot_observation()
         if self.cameras:
             data, view = b.data, self.view_data
             view.time, view.qpos[:], view.qvel[:] = data.time, data.qpos, data.qvel
@@ -132,7 +123,7 @@ class _Recorder:
     def __call__(self, action: np.ndarray) -> None:
         self._finish_previous()
         recorded = np.array(action, dtype=np.float64)
-        for _, part in self.arms:
+        for part in self.backend._parts:
             # the jaw command this step holds: robosuite's finger-1 target level is +1 open, -1 closed
             recorded[part["grip_slice"]] = -float(np.asarray(part["gripper"].current_action, dtype=float).ravel()[0])
         self.episode.add(action=recorded, state=self.backend.env.sim.get_state().flatten(), reward=0.0,

@@ -19,13 +19,13 @@ import hashlib
 import io
 import json
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
 
 from worker.distill import BUILDER_VERSION
-from worker.distill.reader import Demo, DemoFile
+from worker.distill.reader import ArmSignals, Demo, DemoFile
 from worker.distill.signals import GripperEvent, gripper_channels, gripper_events, keyframes
 
 SCHEMA = "encore.pack/1"
@@ -48,10 +48,13 @@ ACTION_COMPONENTS = {
 }
 
 
-class RenderViews:
-    """Supplies camera views for steps of a demonstration that has states but no images."""
+class StateReplay:
+    """Replays a demonstration's recorded states where the file lacks images or robot observations."""
 
     def views(self, demo: Demo, steps: list[int]) -> dict[int, dict[str, np.ndarray]]:
+        raise NotImplementedError
+
+    def arm_signals(self, demo: Demo) -> dict[str, ArmSignals]:
         raise NotImplementedError
 
 
@@ -64,9 +67,11 @@ class Pack:
 
 
 def build(demo_file: DemoFile, demo: Demo, *, intent: str, variant: str = "full",
-          renderer: RenderViews | None = None) -> Pack:
+          renderer: StateReplay | None = None) -> Pack:
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {', '.join(VARIANTS)}")
+    if not demo.arms and renderer is not None:  # e.g. robosuite's own collection tools: states and actions only
+        demo = replace(demo, arms=renderer.arm_signals(demo))
     files = _raw(demo_file, demo, intent) if variant == "raw" else _distilled(demo_file, demo, intent, variant, renderer)
     files["manifest.json"] = _json({
         "schema": SCHEMA, "builder": BUILDER_VERSION, "variant": variant,

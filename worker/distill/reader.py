@@ -2,8 +2,8 @@
 
 Images are stored OpenGL-flipped (row 0 at the bottom) by robosuite, robomimic and LIBERO; they are
 turned upright here. Only the robot's own signals are read: object poses and other observation keys
-are never looked at, and the flat simulator states are kept only to render views where a file has no
-images.
+are never looked at, and the flat simulator states are kept only to replay where a file has no images
+or no robot observations (worker/distill/render.py).
 """
 
 from __future__ import annotations
@@ -116,7 +116,7 @@ def _demo(group, key: str, backend: str) -> Demo:
     if actions.ndim != 2 or len(actions) < 2:
         raise DemoFileError(f"{key}: actions must be a (T, A) array with T >= 2")
     obs = group.get("obs")
-    arms = _arms(obs, len(actions), backend) if obs is not None else {}
+    arms = arm_signals(obs, len(actions), backend) if obs is not None else {}
     states = np.asarray(group["states"], dtype=np.float64) if "states" in group else None
     if not arms and states is None:
         raise DemoFileError(f"{key} has neither robot observations nor states")
@@ -137,7 +137,8 @@ def _find(obs, spellings: tuple[str, ...], arm: str, length: int) -> np.ndarray 
     return None
 
 
-def _arms(obs, length: int, backend: str) -> dict[str, ArmSignals]:
+def arm_signals(obs, length: int, backend: str) -> dict[str, ArmSignals]:
+    """Each arm's signals from robomimic/LIBERO observation keys (an obs group, or a dict of arrays)."""
     arms = {}
     for index in range(2):
         arm = f"robot{index}"
