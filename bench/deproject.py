@@ -51,14 +51,15 @@ def first_drawn_surface(backend, origin, ray, groups, near: float) -> float | No
 
 def errors_for(backend, cam: str) -> list[float]:
     frame = backend.capture(cam)
-    K, T = frame["K"], world_from_base(backend) @ frame["T_base_cam"]
+    world = world_from_base(backend)
+    K, T = frame["K"], world @ frame["T_base_cam"]
     groups = backend._rig.renderer.option.geomgroup  # what the capture drew
     near = backend.model.vis.map.znear * backend.model.stat.extent
     errors = []
     for v in GRID:
         for u in GRID:
             try:
-                point = world_from_base(backend) @ np.append(deproject(frame, u, v), 1.0)
+                point = world @ np.append(deproject(frame, u, v), 1.0)
             except ValueError:  # no surface within range at this pixel
                 continue
             ray = T[:3, :3] @ np.array([(u - K[0, 2]) / K[0, 0], (v - K[1, 2]) / K[1, 1], 1.0])

@@ -19,7 +19,7 @@ import h5py
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from worker.demos.record import backend_of, record, task_by_id  # noqa: E402
-from worker.distill.pack import VARIANTS, build  # noqa: E402
+from worker.distill.pack import build_variants  # noqa: E402
 from worker.distill.reader import read  # noqa: E402
 from worker.distill.render import StateRenderer, needs_replay  # noqa: E402
 
@@ -44,8 +44,7 @@ def distill(path: Path, task_id: str) -> float:
     renderer = StateRenderer(backend_of(task), task.env_name) if any(map(needs_replay, demo_file.demos)) else None
     try:
         for demo in demo_file.demos:
-            for variant in VARIANTS:
-                build(demo_file, demo, intent=task.intent, variant=variant, renderer=renderer)
+            build_variants(demo_file, demo, intent=task.intent, renderer=renderer)
     finally:
         if renderer is not None:
             renderer.close()

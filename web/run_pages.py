@@ -340,11 +340,12 @@ def _event(name: str, data: dict, ident: str | None = None) -> str:
     return f"{head}event: {name}\ndata: {json.dumps(data, separators=(',', ':'))}\n\n"
 
 
-def _stream(request: Request, run_ids: list[int]):
-    """Every run's state at once; then, for a browser (Accept: text/event-stream), each change as it
-    happens until every run has finished (then `end`) or the stream's time is up (the browser
-    reconnects). Anyone else gets the first snapshot and the end of the stream."""
+def _stream(request: Request, find_runs):
+    """Every run `find_runs()` names, its state at once; then, for a browser (Accept: text/event-stream),
+    each change as it happens until every run has finished (then `end`) or the stream's time is up (the
+    browser reconnects). Anyone else gets the first snapshot and the end of the stream."""
     try:
+        run_ids = find_runs()
         first = _snapshot(request, run_ids)
     except SignInRequired:
         return PlainTextResponse("sign in first", status_code=401)
@@ -389,16 +390,10 @@ def _stream(request: Request, run_ids: list[int]):
 @router.get("/events/runs/{run_id}")
 def run_events(run_id: int, request: Request):
     """A run's progress as server-sent events (`run` events holding what GET /api/v1/runs/{id} holds)."""
-    return _stream(request, [run_id])
+    return _stream(request, lambda: [run_id])
 
 
 @router.get("/events/cells/{cell_id}")
 def cell_events(cell_id: str, request: Request):
     """The cell's unfinished runs (as of connecting), each change as a `run` event."""
-    try:
-        ids = _cell_runs(request, cell_id)
-    except SignInRequired:
-        return PlainTextResponse("sign in first", status_code=401)
-    except DomainError as exc:
-        return PlainTextResponse(exc.message, status_code=exc.status_code)
-    return _stream(request, ids)
+    return _stream(request, lambda: _cell_runs(request, cell_id))

@@ -10,10 +10,10 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.agents.loop import DEFAULT_LIMITS, Outcome
 from server.agents.models import AgentSession
 from server.auth.models import ApiKey
-from server.auth.service import Principal, create_key
+from server.auth.service import Principal, create_key, get_in_scope
 from server.catalog.service import get_cell
 from server.database import transaction, utcnow
-from server.errors import Conflict, Invalid, NotFound
+from server.errors import Conflict, Invalid
 
 ACTIVE = ("queued", "running")
 
@@ -35,10 +35,7 @@ def create(session: Session, principal: Principal, cell_id: str, model: str, lim
 
 
 def get(session: Session, principal: Principal, session_id: int) -> AgentSession:
-    agent = session.get(AgentSession, session_id)
-    if agent is None or not principal.can_see(agent.cell_id):
-        raise NotFound(f"agent session {session_id} not found")
-    return agent
+    return get_in_scope(session, principal, AgentSession, session_id, "agent session")
 
 
 def list_sessions(session: Session, principal: Principal, cell_id: str | None = None) -> list[AgentSession]:

@@ -34,6 +34,15 @@ class Principal:
         return self.is_admin or cell_id in self.cell_ids
 
 
+def get_in_scope(session: Session, principal: Principal, model, row_id: int, noun: str):
+    """A row of a cell (`model` has a `cell_id`) by id. One outside the principal's cells is a 404 like
+    one that does not exist, so an agent cannot tell another cell's rows from missing ones."""
+    row = session.get(model, row_id)
+    if row is None or not principal.can_see(row.cell_id):
+        raise NotFound(f"{noun} {row_id} not found")
+    return row
+
+
 def _digest(key: str) -> str:
     return hashlib.sha256(key.encode()).hexdigest()
 

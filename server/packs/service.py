@@ -20,7 +20,7 @@ from server.catalog.service import get_cell, get_task
 from server.errors import Invalid, NotFound
 from server.packs.models import Demonstration, Pack, cell_packs
 from worker.distill import BUILDER_VERSION
-from worker.distill.pack import VARIANTS, build
+from worker.distill.pack import build_variants
 from worker.distill.reader import DemoFileError, read
 
 PACKS, DEMOS = "packs", "demos"
@@ -66,7 +66,7 @@ def _renderer(task: Task, demo_file):
 
 def _distill(demo_file, demo, intent: str, renderer):
     try:
-        return [build(demo_file, demo, intent=intent, variant=v, renderer=renderer) for v in VARIANTS]
+        return build_variants(demo_file, demo, intent=intent, renderer=renderer)
     except ValueError as exc:  # a demonstration the distiller cannot make a valid pack of
         raise Invalid(f"{demo.key}: {exc}") from None
 

@@ -7,10 +7,10 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from sandbox import static_check
-from server.auth.service import Principal
+from server.auth.service import Principal, get_in_scope
 from server.catalog.service import get_cell, lock_cell
 from server.database import utcnow
-from server.errors import Conflict, Invalid, NotFound
+from server.errors import Conflict, Invalid
 from server.programs.models import ProgramVersion
 
 
@@ -57,10 +57,7 @@ def freeze(session: Session, principal: Principal, version_id: int) -> ProgramVe
 
 
 def get_version(session: Session, principal: Principal, version_id: int) -> ProgramVersion:
-    version = session.get(ProgramVersion, version_id)
-    if version is None or not principal.can_see(version.cell_id):
-        raise NotFound(f"program version {version_id} not found")
-    return version
+    return get_in_scope(session, principal, ProgramVersion, version_id, "program version")
 
 
 def list_versions(session: Session, principal: Principal, cell_id: str) -> list[ProgramVersion]:

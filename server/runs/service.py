@@ -3,7 +3,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.auth.service import Principal
+from server.auth.service import Principal, get_in_scope
 from server.catalog.models import Cell
 from server.catalog.service import lock_cell
 from server.errors import Conflict, Invalid, NotFound
@@ -86,10 +86,7 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
 
 
 def get_run(session: Session, principal: Principal, run_id: int) -> Run:
-    run = session.get(Run, run_id)
-    if run is None or not principal.can_see(run.cell_id):
-        raise NotFound(f"run {run_id} not found")
-    return run
+    return get_in_scope(session, principal, Run, run_id, "run")
 
 
 def list_runs(session: Session, principal: Principal, cell_id: str | None = None, limit: int = 50) -> list[Run]:

@@ -70,8 +70,7 @@ def build(demo_file: DemoFile, demo: Demo, *, intent: str, variant: str = "full"
           renderer: StateReplay | None = None) -> Pack:
     if variant not in VARIANTS:
         raise ValueError(f"variant must be one of {', '.join(VARIANTS)}")
-    if not demo.arms and renderer is not None:  # e.g. robosuite's own collection tools: states and actions only
-        demo = replace(demo, arms=renderer.arm_signals(demo))
+    demo = _with_arm_signals(demo, renderer)
     files = _raw(demo_file, demo, intent) if variant == "raw" else _distilled(demo_file, demo, intent, variant, renderer)
     files["manifest.json"] = _json({
         "schema": SCHEMA, "builder": BUILDER_VERSION, "variant": variant,
@@ -83,6 +82,18 @@ def build(demo_file: DemoFile, demo: Demo, *, intent: str, variant: str = "full"
     validate(files)
     archive = _zip(files)
     return Pack(variant, files, archive, hashlib.sha256(archive).hexdigest())
+
+
+def build_variants(demo_file: DemoFile, demo: Demo, *, intent: str, renderer: StateReplay | None = None) -> list[Pack]:
+    """One pack per variant, the demonstration's states replayed (where needed) once for all of them."""
+    demo = _with_arm_signals(demo, renderer)
+    return [build(demo_file, demo, intent=intent, variant=v, renderer=renderer) for v in VARIANTS]
+
+
+def _with_arm_signals(demo: Demo, renderer: StateReplay | None) -> Demo:
+    if demo.arms or renderer is None:
+        return demo
+    return replace(demo, arms=renderer.arm_signals(demo))  # e.g. robosuite's own tools: states and actions only
 
 
 # --- the distilled variants -------------------------------------------------------------------------
