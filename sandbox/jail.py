@@ -2,9 +2,11 @@
 offers, and the code that applies them in a freshly forked child before any program byte runs.
 
 Order matters: the child leaves its session and joins its cgroup, enters new namespaces, lowers its
-rlimits, drops to an unprivileged uid, forbids new privileges, applies Landlock, closes every file
+rlimits, changes its root to a view of only what it may read, drops to an unprivileged uid (its own,
+from a pool, where there is one), forbids new privileges, applies Landlock, closes every file
 descriptor but its channel, and installs the seccomp filter last. A planned layer that fails makes the
-child exit before the program runs (fail closed).
+child exit before the program runs (fail closed). The PID namespace is made by the zygote, which forks
+each child into a fresh one (see zygote.py): a child can name no process but itself.
 """
 
 from __future__ import annotations
@@ -13,21 +15,23 @@ import ctypes
 import os
 import resource
 import signal
+import sys
 import sysconfig
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from sandbox import landlock, seccomp
+from sandbox import filesystem, landlock, seccomp, uids
 
 CLONE_NEWUSER, CLONE_NEWNET, CLONE_NEWIPC = 0x10000000, 0x40000000, 0x08000000
+CLONE_NEWPID, CLONE_NEWNS = 0x20000000, 0x00020000
 PR_SET_PDEATHSIG, PR_SET_NO_NEW_PRIVS, PR_SET_DUMPABLE = 1, 38, 4
 NOBODY = 65534
 CGROUP_V1 = Path("/sys/fs/cgroup")
 JAIL_SETUP_FAILED = 71  # the child's exit status when a layer could not be applied
 
 # Every layer, strongest set first in documentation order.
-LAYERS = ("session", "rlimits", "fds", "netns", "ipcns", "userns", "uid", "cgroup", "no_new_privs", "landlock",
-          "seccomp")
+LAYERS = ("session", "rlimits", "fds", "netns", "ipcns", "pidns", "mountns", "userns", "uid", "uid_pool", "cgroup",
+          "no_new_privs", "landlock", "seccomp")
 # What a non-root container with Docker's default seccomp profile still offers.
 DEFAULT_MINIMUM = ("session", "rlimits", "fds", "no_new_privs", "landlock", "seccomp")
 
@@ -62,6 +66,7 @@ class Plan:
     landlock_abi: int = 0
     seccomp_arch: str | None = None
     cgroup_root: dict[str, Path] = field(default_factory=dict)  # controller -> encore's cgroup directory
+    uid_pool: "uids.UidPool | None" = None
 
     @property
     def profile(self) -> list[str]:
@@ -87,8 +92,19 @@ def probe() -> Plan:
     ns_ok, ns_detail = _in_child(lambda: _unshare(ns_flags))
     add("netns", ns_ok, "no network but a downed loopback" if ns_ok else ns_detail)
     add("ipcns", ns_ok, "private System V IPC and POSIX queues" if ns_ok else ns_detail)
+    pid_ok, pid_detail = _in_child(_try_pid_namespace) if root else (False, "needs root")
+    add("pidns", pid_ok, "each child alone in a PID namespace of its own (it is pid 1 and sees no other)"
+        if pid_ok else pid_detail)
+    fs_ok, fs_detail = _in_child(lambda: _try_filesystem_view(ns_flags)) if ns_ok else (False, ns_detail)
+    add("mountns", fs_ok, "a private mount namespace whose root holds only the readable paths, read-only"
+        if fs_ok else fs_detail)
     add("userns", ns_ok and not root, "unprivileged user namespace" if not root else "not needed as root")
-    add("uid", root, f"runs as uid {NOBODY}" if root else "the worker is not root: the program keeps its uid")
+    add("uid", root, f"runs as an unprivileged uid (its own from the pool, else nobody, {NOBODY})" if root
+        else "the worker is not root: the program keeps its uid")
+    pool = uids.UidPool.default() if root else None
+    pool_ok, pool_detail = _in_child(lambda: _try_uid(pool.first)) if pool else (False, "needs root")
+    add("uid_pool", pool_ok, f"a distinct uid per running child, from {pool.describe()}" if pool_ok else pool_detail)
+    plan.uid_pool = pool if pool_ok else None
     plan.cgroup_root = _cgroup_dirs() if root else {}
     add("cgroup", bool(plan.cgroup_root), ", ".join(f"{k}: {v}" for k, v in plan.cgroup_root.items())
         or "no writable cgroup v1 pids and memory controllers")
@@ -98,7 +114,8 @@ def probe() -> Plan:
     plan.seccomp_arch = seccomp.supported_arch()
     if plan.seccomp_arch:
         ok, detail = _in_child(lambda: seccomp.install(plan.seccomp_arch))
-        add("seccomp", ok, f"allowlist for {plan.seccomp_arch}" if ok else detail)
+        add("seccomp", ok, f"allowlist for {plan.seccomp_arch}; calls naming a process only on itself; "
+            "fcntl only on the descriptor (no F_SETOWN/F_SETSIG)" if ok else detail)
     else:
         add("seccomp", False, "no system-call table for this architecture")
     return plan
@@ -123,6 +140,29 @@ def _in_child(action) -> tuple[bool, str]:
     return os.waitstatus_to_exitcode(status) == 0, detail
 
 
+def _try_pid_namespace() -> None:
+    _unshare(CLONE_NEWPID)
+    pid = os.fork()
+    if pid == 0:
+        os._exit(0 if os.getpid() == 1 else 1)
+    _, status = os.waitpid(pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise JailError("a child forked into a new PID namespace was not its pid 1")
+
+
+def _try_filesystem_view(ns_flags: int) -> None:
+    _unshare(ns_flags | CLONE_NEWNS)
+    filesystem.confine([sysconfig.get_path("stdlib")], None)
+    if os.path.exists("/etc/passwd"):
+        raise JailError("the host's files are still visible after the change of root")
+
+
+def _try_uid(uid: int) -> None:
+    os.setgroups([])
+    os.setresgid(uid, uid, uid)
+    os.setresuid(uid, uid, uid)
+
+
 def _cgroup_dirs() -> dict[str, Path]:
     dirs = {}
     for controller in ("pids", "memory"):
@@ -138,6 +178,18 @@ def _cgroup_dirs() -> dict[str, Path]:
 
 
 # --- cgroups, managed by the zygote ------------------------------------------------------------------
+def oom_kills(paths: list[Path]) -> int:
+    """How many processes the memory cgroup among `paths` has had killed for exceeding its limit."""
+    for path in paths:
+        try:
+            for line in (path / "memory.oom_control").read_text().splitlines():
+                if line.startswith("oom_kill "):
+                    return int(line.split()[1])
+        except (OSError, ValueError):
+            continue
+    return 0
+
+
 def make_cgroup(plan: Plan, name: str, limits: Limits) -> list[Path]:
     if "cgroup" not in plan.profile:
         return []
@@ -161,38 +213,45 @@ def remove_cgroup(paths: list[Path]) -> None:
 
 # --- entering the jail, in the child -----------------------------------------------------------------
 def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], readable: list[str],
-          workspace: str | None = None) -> None:
-    """Apply every planned layer. A workspace (analysis of a pack) is readable, and becomes the working
-    directory; then opens that neither write nor create are allowed, Landlock deciding where."""
+          workspace: str | None = None, uid: int = NOBODY) -> None:
+    """Apply every planned layer. A policy program reads no file at all; analysis code reads `readable`
+    and its workspace (the packs), which becomes its working directory, and its opens may neither write
+    nor create, Landlock deciding where. `uid` is the child's own, from the pool, where there is one."""
     profile = set(plan.profile)
-    _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if the zygote dies, so does the program
+    _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if its parent (zygote, or namespace keeper) dies, so does it
     os.setsid()
-    os.chdir(workspace or "/")
-    if workspace:
-        readable = [*readable, workspace]
+    readable = [*readable, workspace] if workspace else []
     for path in cgroups:
         (path / "cgroup.procs").write_text(str(os.getpid()))
     if "netns" in profile:
-        _unshare(CLONE_NEWNET | CLONE_NEWIPC | (CLONE_NEWUSER if "userns" in profile else 0))
+        _unshare(CLONE_NEWNET | CLONE_NEWIPC | (CLONE_NEWNS if "mountns" in profile else 0)
+                 | (CLONE_NEWUSER if "userns" in profile else 0))
     _apply_rlimits(limits)
+    if "mountns" in profile:
+        filesystem.confine(readable, workspace)
+    os.chdir(workspace or "/")
     if "uid" in profile:
         os.setgroups([])
-        os.setresgid(NOBODY, NOBODY, NOBODY)
-        os.setresuid(NOBODY, NOBODY, NOBODY)
+        os.setresgid(uid, uid, uid)
+        os.setresuid(uid, uid, uid)
     _prctl(PR_SET_DUMPABLE, 0)  # nobody else of this uid may ptrace or read its memory
     _prctl(PR_SET_NO_NEW_PRIVS, 1)
     if "landlock" in profile:
         landlock.restrict(readable, plan.landlock_abi)
     _close_all_but(keep_fds)
     if "seccomp" in profile:
-        seccomp.install(plan.seccomp_arch, read_only_files=workspace is not None)
+        seccomp.install(plan.seccomp_arch, read_only_files=workspace is not None, own_pid=os.getpid())
 
 
 def readable_paths(package_dirs: list[str]) -> list[str]:
-    """What Landlock lets the program read: the standard library and the packages it may import.
-    Nothing else: not the repository, not site-packages as a whole (simulator assets live there)."""
-    paths = {sysconfig.get_path("stdlib"), sysconfig.get_path("platstdlib"), *package_dirs}
-    return sorted(p for p in paths if p and os.path.exists(p))
+    """What analysis code may read besides its packs: the interpreter's own standard library (the base
+    installation's, not a virtual environment's, whose lib directory holds all of site-packages) and
+    the packages it may import. Not the simulators, their assets, or this project."""
+    base = {"installed_base": sys.base_prefix, "installed_platbase": sys.base_exec_prefix,
+            "base": sys.base_prefix, "platbase": sys.base_exec_prefix}
+    paths = {sysconfig.get_path("stdlib", vars=base), sysconfig.get_path("platstdlib", vars=base), *package_dirs}
+    paths = sorted(p for p in paths if p and os.path.exists(p))
+    return [p for p in paths if not any(p.startswith(other + os.sep) for other in paths)]  # no nested ones
 
 
 def _apply_rlimits(limits: Limits) -> None:
@@ -220,6 +279,11 @@ def _close_all_but(keep: list[int]) -> None:
         os.closerange(low, fd)
         low = fd + 1
     os.closerange(low, 1 << 20)
+
+
+def unshare_pid_namespace() -> None:
+    """The caller's next child is the first process, pid 1, of a new PID namespace."""
+    _unshare(CLONE_NEWPID)
 
 
 def _unshare(flags: int) -> None:

@@ -25,7 +25,8 @@ OUTPUT_LIMIT_BYTES = 64 * 1024
 READY_TIMEOUT_SECONDS = 120.0
 EXIT_TIMEOUT_SECONDS = 10.0
 
-# The sandbox package is put on the path to start the zygote, and taken off again.
+# The sandbox package is put on the path to start the zygote, and taken off again once it has imported
+# what its children need (zygote.py).
 BOOTSTRAP = (
     "import sys\n"
     f"sys.path.insert(0, {ROOT!r})\n"
@@ -80,17 +81,20 @@ class ProgramProcess:
     frames: FrameWriter
     zygote: "ZygoteClient"
     returncode: int | None = None
+    exit: dict = field(default_factory=dict)  # the zygote's account: cpu_seconds, oom_killed
     _closed: bool = field(default=False, repr=False)
 
     def kill(self) -> int | None:
         """Kill the program's process group; returns its exit status (negative: the signal)."""
         if not self._closed:
             self._closed = True
-            try:
-                os.killpg(self.pid, signal.SIGKILL)
-            except (ProcessLookupError, PermissionError):
-                pass
-            self.returncode = self.zygote.wait_exit(self.pid)
+            for kill in (os.killpg, os.kill):  # the group, and the process even before it made its group
+                try:
+                    kill(self.pid, signal.SIGKILL)
+                except (ProcessLookupError, PermissionError):
+                    pass
+            self.exit = self.zygote.wait_exit(self.pid) or {}
+            self.returncode = self.exit.get("status")
             for fd in (self.down_fd, self.up_fd):
                 os.close(fd)
             self.frames.close()
@@ -106,6 +110,7 @@ class ZygoteClient:
         self.control: socket.socket | None = None
         self.profile: list[str] = []
         self.layers: list[dict] = []
+        self.readable: list[str] = []  # what its children may read (analysis code; programs read nothing)
         self._exited: dict[int, int] = {}
 
     def start(self) -> "ZygoteClient":
@@ -125,7 +130,7 @@ class ZygoteClient:
         ready = self._receive(time.monotonic() + READY_TIMEOUT_SECONDS)
         if ready.get("op") != "ready":
             raise JailUnavailable(f"zygote said {ready!r} instead of ready")
-        self.profile, self.layers = ready["profile"], ready["layers"]
+        self.profile, self.layers, self.readable = ready["profile"], ready["layers"], ready.get("readable", [])
         return self
 
     @property
@@ -165,7 +170,8 @@ class ZygoteClient:
             raise JailUnavailable(f"the zygote could not start a jailed child: {reply.get('error')}")
         return ProgramProcess(reply["pid"], down_w, up_r, OutputCollector(out_r), frames, self)
 
-    def wait_exit(self, pid: int) -> int | None:
+    def wait_exit(self, pid: int) -> dict | None:
+        """The zygote's exit notice for `pid` (status, cpu_seconds, oom_killed), or None on silence."""
         deadline = time.monotonic() + EXIT_TIMEOUT_SECONDS
         while pid not in self._exited:
             try:
@@ -185,7 +191,7 @@ class ZygoteClient:
                 raise JailUnavailable("the zygote exited")
             message = msgpack.unpackb(data)
             if message.get("op") == "exited":
-                self._exited[message["pid"]] = message["status"]
+                self._exited[message["pid"]] = message
             if want is None or message.get("op") == want:
                 return message
 

@@ -1,7 +1,9 @@
 """Length-prefixed msgpack frames between the worker (trusted) and a program's process (untrusted).
 
 Frame: 4-byte big-endian length, then a msgpack map. Arrays travel as an extension type, but only
-towards the child: whatever the child sends is decoded with extensions refused, then validated.
+towards the child: whatever the child sends is decoded with extensions refused and checked to be plain
+data of bounded depth and size (so that nothing downstream can recurse or blow up on it), then
+validated against the call it names.
 """
 
 from __future__ import annotations
@@ -20,6 +22,9 @@ MAX_REPLY_BYTES = 64 << 20  # worker -> child (frames)
 ARRAY_EXT = 1  # an array inline: [dtype, shape, bytes]
 SHARED_ARRAY_EXT = 2  # an array in the frame memory: [dtype, shape, offset, nbytes]
 ARRAY_DTYPES = frozenset({"|u1", "<f4", "<f8", "<i4", "<i8", "|b1"})
+MAX_DEPTH = 8  # a request is a map of a list of (at most) points of numbers: 4 levels
+MAX_NODES = 20_000  # values in one plain message
+PLAIN_SCALARS = (str, bytes, int, float, bool, type(None))
 
 
 class ProtocolError(Exception):
@@ -95,7 +100,32 @@ def unpack(body: bytes, *, arrays: bool, frames=None) -> dict:
         raise ProtocolError("malformed", f"undecodable frame ({type(exc).__name__})") from None
     if not isinstance(message, dict):
         raise ProtocolError("malformed", "a frame must hold a map")
+    if not arrays:
+        check_plain(message)
     return message
+
+
+def check_plain(message: dict) -> None:
+    """Plain data only (maps with string keys, lists, scalars), at most MAX_DEPTH deep and MAX_NODES
+    values, checked without recursion: a hostile peer sends anything msgpack can encode."""
+    pending, nodes = [(message, 1)], 0
+    while pending:
+        value, depth = pending.pop()
+        nodes += 1
+        if nodes > MAX_NODES:
+            raise ProtocolError("malformed", f"a frame may hold at most {MAX_NODES} values")
+        if isinstance(value, PLAIN_SCALARS):
+            continue
+        if depth >= MAX_DEPTH:
+            raise ProtocolError("malformed", f"a frame may nest at most {MAX_DEPTH} levels")
+        if isinstance(value, dict):
+            if not all(isinstance(key, str) for key in value):
+                raise ProtocolError("malformed", "map keys must be strings")
+            pending.extend((item, depth + 1) for item in value.values())
+        elif isinstance(value, list):
+            pending.extend((item, depth + 1) for item in value)
+        else:
+            raise ProtocolError("malformed", f"a {type(value).__name__} is not plain data")
 
 
 def send(fd: int, message: dict, *, deadline: float | None = None, frames=None) -> None:

@@ -1,7 +1,10 @@
 """A seccomp-BPF allowlist, assembled by hand (no libseccomp needed).
 
 Allowed calls pass; `clone` passes only when it makes a thread (CLONE_THREAD); `clone3` answers ENOSYS
-so that glibc falls back to `clone`; forbidden calls kill the process; anything else fails with EPERM.
+so that glibc falls back to `clone`; calls that name a process (prlimit64, sched_getaffinity,
+get_robust_list) pass only for the caller itself; `fcntl` passes only for commands that act on the
+descriptor itself (not F_SETOWN or F_SETSIG, which would aim signals at another process); forbidden
+calls kill the process; anything else fails with EPERM.
 """
 
 from __future__ import annotations
@@ -11,7 +14,7 @@ import errno
 import platform
 import struct
 
-from sandbox.syscalls import ALLOWED, AUDIT_ARCH, FORBIDDEN, TABLES
+from sandbox.syscalls import ALLOWED, AUDIT_ARCH, FCNTL_COMMANDS, FORBIDDEN, SELF_ONLY, TABLES
 
 # BPF opcodes
 LD_W_ABS = 0x20
@@ -49,9 +52,10 @@ def supported_arch() -> str | None:
     return arch if arch in TABLES else None
 
 
-def assemble(arch: str, read_only_files: bool = False) -> list[tuple[int, int, int, int]]:
+def assemble(arch: str, read_only_files: bool = False, own_pid: int = 0) -> list[tuple[int, int, int, int]]:
     """The filter program. With read_only_files, open/openat pass when they neither write nor create
-    (Landlock then decides which paths); everything else is the same."""
+    (Landlock then decides which paths); everything else is the same. `own_pid` is the caller's pid
+    (as it sees it), which the self-only calls may name besides 0."""
     table = TABLES[arch]
     program = [
         (LD_W_ABS, 0, 0, OFFSET_ARCH),
@@ -74,6 +78,20 @@ def assemble(arch: str, read_only_files: bool = False) -> list[tuple[int, int, i
                     (RET_K, 0, 0, RET_ALLOW),
                     (RET_K, 0, 0, RET_KILL_PROCESS),
                 ]
+    for name in sorted(SELF_ONLY):
+        if name in table:
+            program += [
+                (JEQ_K, 0, 5, table[name]),
+                (LD_W_ABS, 0, 0, OFFSET_ARG0),  # the pid (an int: the low 32 bits are what the kernel reads)
+                (JEQ_K, 2, 0, 0),
+                (JEQ_K, 1, 0, own_pid),
+                (RET_K, 0, 0, RET_ERRNO | errno.EPERM),
+                (RET_K, 0, 0, RET_ALLOW),
+            ]
+    commands = sorted(FCNTL_COMMANDS)
+    program += [(JEQ_K, 0, len(commands) + 3, table["fcntl"]), (LD_W_ABS, 0, 0, OFFSET_ARG0 + 8)]
+    program += [(JEQ_K, len(commands) - i, 0, command) for i, command in enumerate(commands)]
+    program += [(RET_K, 0, 0, RET_ERRNO | errno.EPERM), (RET_K, 0, 0, RET_ALLOW)]
     program += [(JEQ_K, 0, 1, table["clone3"]), (RET_K, 0, 0, RET_ERRNO | errno.ENOSYS)]
     program += [
         (JEQ_K, 0, 4, table["clone"]),
@@ -89,9 +107,9 @@ def assemble(arch: str, read_only_files: bool = False) -> list[tuple[int, int, i
     return program
 
 
-def install(arch: str, read_only_files: bool = False) -> None:
+def install(arch: str, read_only_files: bool = False, own_pid: int = 0) -> None:
     """Install the filter on the calling thread (and so on every thread it creates). Irreversible."""
-    instructions = assemble(arch, read_only_files)
+    instructions = assemble(arch, read_only_files, own_pid)
     filters = (SockFilter * len(instructions))(*[SockFilter(*i) for i in instructions])
     program = SockFprog(len(instructions), filters)
     libc = ctypes.CDLL(None, use_errno=True)

@@ -64,12 +64,19 @@ AARCH64 = {
 # the file descriptors it already holds (the channel, the frame memory, its output), sleep, make threads.
 ALLOWED = frozenset("""
 read write readv writev pread64 close fstat newfstatat statx lseek mmap mprotect munmap mremap madvise brk
-rt_sigaction rt_sigprocmask rt_sigreturn sigaltstack fcntl poll ppoll select pselect6 nanosleep clock_nanosleep
+rt_sigaction rt_sigprocmask rt_sigreturn sigaltstack poll ppoll select pselect6 nanosleep clock_nanosleep
 clock_gettime clock_getres gettimeofday getpid gettid getppid getuid geteuid getgid getegid getresuid getresgid
-getrandom futex set_robust_list get_robust_list rseq sched_yield sched_getaffinity getrusage sysinfo uname
-prlimit64 getrlimit getcwd exit exit_group restart_syscall arch_prctl set_tid_address membarrier
+getrandom futex set_robust_list rseq sched_yield getrusage sysinfo uname
+getrlimit getcwd exit exit_group restart_syscall arch_prctl set_tid_address membarrier
 mbind get_mempolicy set_mempolicy
 """.split())
+
+# Allowed only when they name the calling process itself (pid 0, or its own pid).
+SELF_ONLY = frozenset({"prlimit64", "sched_getaffinity", "get_robust_list"})
+
+# fcntl commands on the descriptor itself: F_DUPFD, F_GETFD, F_SETFD, F_GETFL, F_SETFL, F_DUPFD_CLOEXEC,
+# F_GETPIPE_SZ, F_GET_SEALS. Not F_SETOWN/F_SETOWN_EX/F_SETSIG (signals to another process), nor locks.
+FCNTL_COMMANDS = frozenset({0, 1, 2, 3, 4, 1030, 1032, 1034})
 
 # Attempts at these kill the process (SIGSYS), so that trying is visible in the episode's outcome:
 # opening files, sockets, new processes or programs, other processes, the kernel's own state.

@@ -1,11 +1,17 @@
 """The zygote: a clean process, one per worker, that imports what programs may use and forks one
 jailed child per episode. It holds no simulator and no database handle, and its environment is scrubbed.
 
+Where the machine has PID namespaces, each child gets a fresh one: a namespace's first process is its
+pid 1, and a process can make only one, so the zygote forks a small keeper that makes the namespace,
+forks the child into it, and waits for it (passing its exit status on as its own). The child sees
+no process but itself; the keeper holds nothing.
+
 Control channel (a SEQPACKET socket to the worker), msgpack messages:
   worker -> zygote  {"op": "spawn", "limits": {...}} with descriptors [down, up, output, frames]
                     {"op": "kill", "pid": P}
   zygote -> worker  {"op": "ready", "profile": [...], "layers": [...]}, {"op": "spawned", "pid": P},
-                    {"op": "exited", "pid": P, "status": S}   (S as os.waitstatus_to_exitcode)
+                    {"op": "exited", "pid": P, "status": S, "cpu_seconds": C, "oom_killed": B}
+                    (S as os.waitstatus_to_exitcode; B: its memory cgroup killed a process)
 """
 
 from __future__ import annotations
@@ -15,17 +21,30 @@ import fcntl
 import io
 import os
 import random
+import resource
 import select
 import signal
 import socket
 import sys
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import msgpack
 
-from sandbox import jail, policy
+from sandbox import filesystem, jail, policy
 
 MAX_CONTROL_BYTES = 1 << 16
 PR_SET_PDEATHSIG = 1
+KEEPER_REPORT_SECONDS = 10.0
+PROJECT_ROOT = str(Path(__file__).resolve().parent.parent)
+
+
+@dataclass
+class Child:
+    pid: int  # the program's process, as the worker sees it
+    waited: int  # the zygote's own child: the namespace keeper, or the program itself
+    cgroups: list = field(default_factory=list)
+    uid_lock: int | None = None  # the descriptor holding the child's uid in the pool
 
 
 def _send(control: socket.socket, message: dict) -> None:
@@ -35,18 +54,22 @@ def _send(control: socket.socket, message: dict) -> None:
 class Zygote:
     def __init__(self, control: socket.socket, plan: jail.Plan | None = None, role: str = "programs"):
         self.control, self.role = control, role
-        self.children: dict[int, tuple[int, list]] = {}  # pidfd -> (pid, cgroups)
+        self.children: dict[int, Child] = {}  # pidfd -> child
         self.spawned = 0
         loaded = policy.preload(analysis=role == "analysis")
         import numpy as np  # noqa: F401  (loaded by preload; named here for the reseeding below)
 
         self.np = np
-        self.readable = jail.readable_paths(policy.package_dirs(loaded))
+        sandbox_dir = os.path.dirname(os.path.abspath(jail.__file__))
+        self.readable = jail.readable_paths([d for d in policy.package_dirs(loaded) if d != sandbox_dir])
+        sys.path[:] = [p for p in sys.path if p != PROJECT_ROOT]  # everything needed is imported
+        filesystem.prepare()
         self.plan = plan or jail.probe()
 
     def serve(self) -> None:
         layers = [vars(layer) for layer in self.plan.layers.values()]
-        _send(self.control, {"op": "ready", "profile": self.plan.profile, "layers": layers})
+        readable = self.readable if self.role == "analysis" else []  # a policy program opens no file
+        _send(self.control, {"op": "ready", "profile": self.plan.profile, "layers": layers, "readable": readable})
         while True:
             ready, _, _ = select.select([self.control, *self.children], [], [])
             for source in ready:
@@ -66,8 +89,6 @@ class Zygote:
             try:
                 pid = self._spawn(jail.Limits(**message.get("limits", {})), fds, message.get("workspace"))
             except Exception as exc:  # e.g. a cgroup that cannot be made: no child, and say why
-                for fd in fds:
-                    os.close(fd)
                 _send(self.control, {"op": "spawned", "pid": None, "error": f"{type(exc).__name__}: {exc}"})
             else:
                 _send(self.control, {"op": "spawned", "pid": pid})
@@ -76,36 +97,67 @@ class Zygote:
         return True
 
     def _spawn(self, limits: jail.Limits, fds: list[int], workspace: str | None) -> int:
-        down, up, output, frames = fds
+        if len(fds) != 4:
+            raise ValueError("a spawn carries four descriptors")
         if (workspace is not None) != (self.role == "analysis"):
             raise ValueError(f"this zygote runs {self.role} only")
         if workspace is not None and not os.path.isdir(workspace):
             raise ValueError("the workspace is not a directory")
         self.spawned += 1
-        cgroups = jail.make_cgroup(self.plan, f"z{os.getpid()}-{self.spawned}", limits)
-        pid = os.fork()
-        if pid == 0:
-            self._become_program(limits, down, up, output, frames, cgroups, workspace)
-        for fd in fds:
-            os.close(fd)
-        self.children[os.pidfd_open(pid)] = (pid, cgroups)
-        return pid
+        child = Child(pid=0, waited=0)
+        try:
+            child.cgroups = jail.make_cgroup(self.plan, f"z{os.getpid()}-{self.spawned}", limits)
+            uid = jail.NOBODY
+            if self.plan.uid_pool is not None:
+                uid, child.uid_lock = self.plan.uid_pool.take()
+            start = lambda: self._become_program(limits, fds, child.cgroups, workspace, uid)  # noqa: E731
+            if "pidns" in self.plan.profile:
+                child.waited, child.pid = self._fork_keeper(start)
+            else:
+                child.waited = child.pid = _fork(start)
+        except BaseException:
+            self._release(child)
+            raise
+        finally:
+            for fd in fds:
+                os.close(fd)
+        self.children[os.pidfd_open(child.waited)] = child
+        return child.pid
 
-    def _become_program(self, limits, down, up, output, frames, cgroups, workspace) -> None:
+    def _fork_keeper(self, start) -> tuple[int, int]:
+        """(keeper, program): a keeper process makes a PID namespace and forks the program into it."""
+        report_r, report_w = os.pipe()
+        keeper = os.fork()
+        if keeper == 0:
+            os.close(report_r)
+            _keep_namespace(start, report_w)
+        os.close(report_w)
+        try:
+            ready = select.select([report_r], [], [], KEEPER_REPORT_SECONDS)[0]
+            report = os.read(report_r, 32) if ready else b""
+        finally:
+            os.close(report_r)
+        if not report.isdigit():
+            os.kill(keeper, signal.SIGKILL)
+            os.waitpid(keeper, 0)
+            raise jail.JailError("the namespace keeper did not start the child")
+        return keeper, int(report)
+
+    def _become_program(self, limits, fds, cgroups, workspace, uid) -> None:
         """In the forked child: never returns. With a workspace it runs analysis code, else a program."""
         try:
             self.control.close()
             for pidfd in self.children:
                 os.close(pidfd)
             # Lift the channel above the standard descriptors before the output takes over 1 and 2.
-            down, up, output, frames = (fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in (down, up, output, frames))
+            down, up, output, frames = (fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in fds)
             os.dup2(output, 1)
             os.dup2(output, 2)
             os.close(output)
             sys.stdout, sys.stderr = _text_stream(1), _text_stream(2)
             random.seed(0)  # every child starts from the same state, on any worker
             self.np.random.seed(0)
-            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable, workspace)
+            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable, workspace, uid)
         except BaseException as exc:
             os.write(2, f"jail setup failed: {exc}\n".encode())
             os._exit(jail.JAIL_SETUP_FAILED)
@@ -119,24 +171,70 @@ class Zygote:
             os._exit(0)
 
     def _kill(self, pid: int) -> None:
-        if any(p == pid for p, _ in self.children.values()):
-            try:
-                os.killpg(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        for child in self.children.values():
+            if child.pid == pid:
+                _kill_quietly(child.pid, group=True)
+                _kill_quietly(child.waited)
 
     def _on_exit(self, pidfd: int) -> None:
-        pid, cgroups = self.children.pop(pidfd)
+        child = self.children.pop(pidfd)
         os.close(pidfd)
-        _, status = os.waitpid(pid, 0)
-        jail.remove_cgroup(cgroups)
-        _send(self.control, {"op": "exited", "pid": pid, "status": os.waitstatus_to_exitcode(status)})
+        _, status, usage = os.wait4(child.waited, 0)
+        oom_killed = jail.oom_kills(child.cgroups) > 0
+        self._release(child)
+        _send(self.control, {"op": "exited", "pid": child.pid, "status": os.waitstatus_to_exitcode(status),
+                             "cpu_seconds": round(usage.ru_utime + usage.ru_stime, 3), "oom_killed": oom_killed})
+
+    def _release(self, child: Child) -> None:
+        jail.remove_cgroup(child.cgroups)
+        if child.uid_lock is not None:
+            os.close(child.uid_lock)  # the uid goes back to the pool
+            child.uid_lock = None
 
     def _shutdown(self) -> None:
-        for pidfd, (pid, cgroups) in list(self.children.items()):
-            self._kill(pid)
-            os.waitpid(pid, 0)
-            jail.remove_cgroup(cgroups)
+        for pidfd, child in list(self.children.items()):
+            self._kill(child.pid)
+            os.waitpid(child.waited, 0)
+            self._release(child)
+
+
+def _fork(start) -> int:
+    pid = os.fork()
+    if pid == 0:
+        start()  # never returns
+    return pid
+
+
+def _keep_namespace(start, report_w: int) -> None:
+    """In the keeper: never returns. Make the namespace, fork the child into it, report its pid, hold
+    nothing, wait, and end as the child ended (the same exit code, or the same signal)."""
+    try:
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        jail.unshare_pid_namespace()
+        pid = _fork(start)
+        os.write(report_w, str(pid).encode())
+        os.closerange(0, 1 << 20)
+        _, status = os.waitpid(pid, 0)
+    except BaseException:
+        os._exit(jail.JAIL_SETUP_FAILED)
+    code = os.waitstatus_to_exitcode(status)
+    if code < 0:
+        try:
+            resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+            if -code not in (signal.SIGKILL, signal.SIGSTOP):  # those two keep their default anyway
+                signal.signal(-code, signal.SIG_DFL)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, [-code])
+            os.kill(os.getpid(), -code)
+        finally:
+            os._exit(128 - code)  # a signal that does not end a process: say which it was
+    os._exit(code)
+
+
+def _kill_quietly(pid: int, group: bool = False) -> None:
+    try:
+        (os.killpg if group else os.kill)(pid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
 
 
 def _text_stream(fd: int) -> io.TextIOWrapper:

@@ -15,6 +15,11 @@ def diagnose(settings: Settings) -> dict:
         profile, layers = zygote.profile, zygote.layers
     finally:
         zygote.close()
+    analysis = ZygoteClient(role="analysis").start()
+    try:
+        analysis_readable = analysis.readable
+    finally:
+        analysis.close()
     rendering, versions = _simulators()
     return {
         "uid": os.geteuid(),
@@ -23,6 +28,12 @@ def diagnose(settings: Settings) -> dict:
         "minimum": settings.jail_minimum,
         "missing": missing_from(profile, settings.jail_minimum),
         "allow_weaker": settings.jail_allow_weaker,
+        "readable": {
+            "programs": "nothing: no file may be opened, and (with mountns) the root is empty",
+            "analysis": analysis_readable + ["the cell's packs (the working directory)"],
+            "hidden": "with mountns nothing else exists in the child's root, not even for stat; "
+                      "without it, any path can still be stat'ed",
+        },
         "rendering": rendering,
         "versions": versions,
     }

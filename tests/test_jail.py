@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from sandbox import jail, policy
+from sandbox import jail, policy, uids
 from sandbox.launcher import JailUnavailable, ZygoteClient
 from sandbox.zygote import Zygote
 from tests.conftest import episode_spec
@@ -67,16 +67,29 @@ def test_as_root_every_layer_is_used(runner):
     assert set(runner.profile) == set(jail.LAYERS) - {"userns"}
 
 
+def descendants_of(pid: int) -> list[int]:
+    found, frontier = [], [pid]
+    while frontier:
+        children = [c for parent in frontier for c in children_of(parent)]
+        found += children
+        frontier = children
+    return found
+
+
 def test_a_running_child_is_confined(runner):
-    """Read the child's own /proc entry while it runs: seccomp, no new privileges, nobody, own session."""
+    """Read the child's own /proc entry while it runs: seccomp, no new privileges, its own uid, session,
+    PID namespace (where it is pid 1) and mount namespace."""
     seen = {}
 
     def watch():
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and seen.get("Seccomp") != "2":
-            for pid in children_of(runner.zygote.process.pid):
-                seen.update(status_of(pid), pid=pid, sid=os.getsid(pid), pgid=os.getpgid(pid),
-                            netns=os.readlink(f"/proc/{pid}/ns/net"))
+            for pid in descendants_of(runner.zygote.process.pid):
+                status = status_of(pid)
+                if status.get("Seccomp") == "2":
+                    seen.update(status, pid=pid, sid=os.getsid(pid), pgid=os.getpgid(pid),
+                                netns=os.readlink(f"/proc/{pid}/ns/net"), mntns=os.readlink(f"/proc/{pid}/ns/mnt"),
+                                root=os.readlink(f"/proc/{pid}/root"))
             time.sleep(0.02)
 
     watcher = threading.Thread(target=watch)
@@ -87,7 +100,13 @@ def test_a_running_child_is_confined(runner):
     assert seen["Seccomp"] == "2" and seen["NoNewPrivs"] == "1"
     assert seen["sid"] == seen["pgid"] == seen["pid"]
     assert seen["netns"] != os.readlink("/proc/self/ns/net")
-    if os.geteuid() == 0:
+    if "pidns" in runner.profile:
+        assert seen["NSpid"].split() == [str(seen["pid"]), "1"]
+    if "mountns" in runner.profile:
+        assert seen["mntns"] != os.readlink("/proc/self/ns/mnt") and seen["root"] != "/"
+    if "uid_pool" in runner.profile:
+        assert int(seen["Uid"].split()[0]) >= uids.FIRST_UID
+    elif os.geteuid() == 0:
         assert seen["Uid"].split()[0] == str(jail.NOBODY)
 
 

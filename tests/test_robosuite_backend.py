@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from worker.backends import EpisodeEnded, make_backend
+from worker.backends import make_backend
 from worker.backends.robosuite import CAMERAS, LAYOUT_SHIFTS_M, RobosuiteBackend
 
 LIFT_CAMERAS = ["agentview", "frontview", "birdview", "robot0_eye_in_hand"]
@@ -182,7 +182,7 @@ def test_two_arm_handover_addresses_both_arms_and_holds_the_idle_one():
         b.close()
 
 
-def test_a_scripted_pick_lifts_the_cube_and_ends_the_episode_with_success():
+def test_a_scripted_pick_lifts_the_cube_and_success_is_latched_without_ending_the_episode():
     b = RobosuiteBackend("Lift", 2, horizon=300, cameras=[], scene={})
     try:
         cube = _base_pos(b, b.data.body("cube_main").xpos)  # what the oracle perception would report
@@ -191,9 +191,10 @@ def test_a_scripted_pick_lifts_the_cube_and_ends_the_episode_with_success():
         b.move(cube)
         assert b.grip(0.0) > 0.03  # closed on the cube, not on air
         assert b.gripper()["effort"] > 0.5
-        with pytest.raises(EpisodeEnded) as ended:
-            b.move(cube + [0, 0, 0.15])
-        assert ended.value.reason == "success" and b.succeeded
+        b.move(cube + [0, 0, 0.15])  # the predicate holds during this move: nothing tells the program
+        assert b.succeeded
         assert b.data.body("cube_main").xpos[2] > 0.84
+        b.move(cube + [0, 0, 0.05])  # the episode goes on, and success stays latched
+        assert b.succeeded
     finally:
         b.close()

@@ -14,7 +14,9 @@ from sandbox import jail, protocol
 from sandbox.launcher import ZygoteClient
 
 WALL_SECONDS = 60.0
+MAX_IMAGES = 8  # enforced here, whatever the child's runtime does
 MAX_IMAGE_BYTES = 4 << 20
+MAX_OUTPUT_IMAGE_BYTES = 12 << 20  # all the images of one analysis run together
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
@@ -24,6 +26,7 @@ class AnalysisResult:
     output: str
     error: str | None = None
     images: list[tuple[str, bytes]] = field(default_factory=list)
+    images_dropped: int = 0  # past MAX_IMAGES or MAX_OUTPUT_IMAGE_BYTES
 
 
 def workspace(packs: list[tuple[int, Path]], key: str) -> Path:
@@ -51,7 +54,7 @@ def workspace(packs: list[tuple[int, Path]], key: str) -> Path:
 def run(zygote: ZygoteClient, code: str, directory: Path, wall_seconds: float | None = None) -> AnalysisResult:
     wall_seconds = wall_seconds or WALL_SECONDS
     child = zygote.ensure_running().spawn(jail.Limits(cpu_seconds=int(wall_seconds) + 5), workspace=str(directory))
-    images: list[tuple[str, bytes]] = []
+    images = _Images()
     outcome: tuple[str, str | None] = ("crashed", None)
     deadline = time.monotonic() + wall_seconds
     try:
@@ -72,15 +75,36 @@ def run(zygote: ZygoteClient, code: str, directory: Path, wall_seconds: float | 
         name = signal.Signals(-status).name
         exit_reason = "jail_violation" if name == "SIGSYS" else "crashed"
         error = "a forbidden system call (writing, sockets, processes...)" if name == "SIGSYS" else f"killed by {name}"
-    return AnalysisResult(exit_reason, child.output.text(), error, images)
+    output = child.output.text()
+    if images.dropped:
+        output += f"\n[{images.dropped} images dropped: at most {MAX_IMAGES} images, {MAX_OUTPUT_IMAGE_BYTES} bytes]\n"
+    return AnalysisResult(exit_reason, output, error, images.kept, images.dropped)
 
 
-def _collect(child, images: list, deadline: float) -> tuple[str, str | None]:
+class _Images:
+    """The images an analysis run returns, within the limits, counted here rather than in the child."""
+
+    def __init__(self):
+        self.kept: list[tuple[str, bytes]] = []
+        self.bytes = self.dropped = 0
+
+    def add(self, name: object, png: bytes) -> None:
+        if len(self.kept) >= MAX_IMAGES or self.bytes + len(png) > MAX_OUTPUT_IMAGE_BYTES:
+            self.dropped += 1
+            return
+        self.bytes += len(png)
+        self.kept.append((name[:80] if isinstance(name, str) else "image", png))
+
+
+def _collect(child, images: _Images, deadline: float) -> tuple[str, str | None]:
     while True:
         message = protocol.recv(child.up_fd, max_bytes=MAX_IMAGE_BYTES + 1024, arrays=False, deadline=deadline)
         if message.get("op") == "exit":
-            return ("raised", str(message.get("error"))) if message.get("status") == "raised" else ("returned", None)
+            status, error = message.get("status"), message.get("error")
+            if status == "raised" and isinstance(error, str):
+                return "raised", error
+            return ("returned", None) if status == "returned" else ("protocol_error", "a malformed exit message")
         png = message.get("png")
         if message.get("op") != "image" or not isinstance(png, bytes) or not png.startswith(PNG_SIGNATURE):
             return "protocol_error", "the analysis sent something other than a PNG image or its exit"
-        images.append((str(message.get("name", "image"))[:80], png))
+        images.add(message.get("name"), png)

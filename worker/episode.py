@@ -1,4 +1,10 @@
-"""Runs one episode: the world in this process, the program in a jailed child, the API between them."""
+"""Runs one episode: the world in this process, the program in a jailed child, the API between them.
+
+Who is to blame is decided here, by the trusted side alone. Until the child says hello (its jail is
+up; no program byte has run) any failure is the infrastructure's and the episode is retried. After
+it, whatever happens to the child is the program's outcome, classified from what the trusted side
+saw: its exit message, the signal that ended it, the CPU it used, its memory cgroup's OOM kills.
+"""
 
 from __future__ import annotations
 
@@ -111,21 +117,20 @@ class EpisodeRunner:
 
     def _run_program(self, spec: EpisodeSpec, session: ApiSession) -> tuple[str, str | None, str]:
         wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
-        limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5)
+        limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5,
+                             memory_mib=int(spec.budgets.get("memory_mib", jail.Limits.memory_mib)))
         spawning = time.monotonic()
         program = self.zygote.spawn(limits)
         try:
             _handshake(program, spec.source)
             session.setup_seconds += time.monotonic() - spawning
             exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
-        except protocol.ProtocolError:
-            exit_reason, error = "crashed", None
         finally:
-            status = program.kill()
-        if status is None and not self.zygote.alive:  # the jail itself went away: not the program's doing
+            program.kill()
+        if program.returncode is None and not self.zygote.alive:  # the jail went away: not the program's doing
             raise JailUnavailable("the zygote died during the episode")
         if exit_reason == "crashed":
-            exit_reason, error = _classify_death(status, error)
+            exit_reason, error = _classify_death(program, limits)
         return exit_reason, error, program.output.text()
 
 
@@ -139,11 +144,16 @@ def run_episode(spec: EpisodeSpec) -> EpisodeResult:
 
 
 def _handshake(program: ProgramProcess, source: str) -> None:
+    """The child's hello and the program's source. No program code has run yet: a failure here is the
+    jail's (JailError, retried as infrastructure), whatever the child's exit status says."""
     deadline = time.monotonic() + HELLO_SECONDS
-    hello = protocol.recv(program.up_fd, max_bytes=64, arrays=False, deadline=deadline)
-    if hello.get("op") != "hello":
-        raise protocol.ProtocolError("malformed", "no hello from the program's process")
-    protocol.send(program.down_fd, {"op": "start", "source": source}, deadline=deadline)
+    try:
+        hello = protocol.recv(program.up_fd, max_bytes=64, arrays=False, deadline=deadline)
+        if hello.get("op") != "hello":
+            raise protocol.ProtocolError("malformed", "no hello from the program's process")
+        protocol.send(program.down_fd, {"op": "start", "source": source}, deadline=deadline)
+    except protocol.ProtocolError as exc:
+        raise jail.JailError(f"the jailed child did not start ({exc}): {program.output.text(0.5)[-400:]}") from None
 
 
 def _serve(program: ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
@@ -166,9 +176,12 @@ def _answer(program: ProgramProcess, session: ApiSession, message: dict, deadlin
     """Serve one message; returns (exit_reason, error) when the episode is over, else None."""
     op = message.get("op")
     if op == "exit":
-        if message.get("status") == "raised":
-            return "raised", str(message.get("error") or "")
-        return "returned", None
+        status, error = message.get("status"), message.get("error")
+        if status == "raised" and isinstance(error, str):
+            return "raised", error
+        if status == "returned":
+            return "returned", None
+        return "protocol_error", "a malformed exit message"
     if op != "call":
         return "protocol_error", f"unexpected message op {str(op)[:40]!r}"
     try:
@@ -190,14 +203,18 @@ def _channel_failure(exc: protocol.ProtocolError) -> tuple[str, str | None]:
     return "protocol_error", str(exc)
 
 
-def _classify_death(status: int | None, error: str | None) -> tuple[str, str]:
-    if status == jail.JAIL_SETUP_FAILED:
-        raise jail.JailError("the jail could not be set up for this episode")
-    if status is not None and status < 0:
-        name = signal.Signals(-status).name
-        if name == "SIGSYS":
-            return "jail_violation", "the program attempted a forbidden system call (killed by seccomp)"
-        if name == "SIGXCPU":
-            return "cpu_limit", "the program used up its CPU-time limit"
-        return "crashed", error or f"the program's process was killed by {name}"
-    return "crashed", error or f"the program's process exited with status {status} without finishing"
+def _classify_death(program: ProgramProcess, limits: jail.Limits) -> tuple[str, str]:
+    """The outcome of a program whose process ended without saying so (after its hello)."""
+    status, exit = program.returncode, program.exit
+    if status is None:
+        return "crashed", "the program's process did not exit when killed"
+    if status >= 0:
+        return "crashed", f"the program's process exited with status {status} without finishing"
+    name = signal.Signals(-status).name
+    if name == "SIGSYS":
+        return "jail_violation", "the program attempted a forbidden system call (killed by seccomp)"
+    if name == "SIGXCPU" or (name == "SIGKILL" and exit.get("cpu_seconds", 0) >= limits.cpu_seconds):
+        return "cpu_limit", "the program used up its CPU-time limit"
+    if name == "SIGKILL" and exit.get("oom_killed"):
+        return "memory_limit", f"the program exceeded its memory limit ({limits.memory_mib} MiB) and was killed"
+    return "crashed", f"the program's process was killed by {name}"

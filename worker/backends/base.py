@@ -7,7 +7,8 @@ import numpy as np
 
 
 class EpisodeEnded(Exception):
-    """Raised from inside a motion when the episode is over: success (latched) or the horizon."""
+    """Raised from inside a motion when the episode is over: the horizon (or, for a demonstrator that
+    asked for it with `stop_on_success`, the predicate holding)."""
 
     def __init__(self, reason: str):
         super().__init__(reason)
@@ -19,7 +20,8 @@ class Backend(abc.ABC):
 
     Units are metres, seconds and radians; poses are in the robot base frame. Subclasses step the
     simulator only through `_advance`, which counts steps, latches success and ends the episode at
-    the horizon. `capture` also returns a segmentation (never sent to the program) for the oracle
+    the horizon. An episode never ends because the predicate held: a program that saw its run cut
+    short would learn its outcome, so policy episodes run on until the program returns (or a limit). `capture` also returns a segmentation (never sent to the program) for the oracle
     perception: `segmentation` holds per-pixel codes and `labels` maps each code to its names.
     """
 
@@ -31,6 +33,7 @@ class Backend(abc.ABC):
         self.cameras = list(cameras)
         self.steps = 0
         self.succeeded = False
+        self.stop_on_success = False  # demonstrators only: end the recording once the task is done
         self.physics_seconds = 0.0
         self.observer = None  # called with each control step's action before it is applied (demonstrators)
         self.step_hook = None  # called with the backend after each control step (the episode's video)
@@ -50,7 +53,8 @@ class Backend(abc.ABC):
             self.step_hook(self)
         if success:
             self.succeeded = True
-            raise EpisodeEnded("success")
+            if self.stop_on_success:
+                raise EpisodeEnded("success")
         if self.steps >= self.horizon:
             raise EpisodeEnded("horizon")
 

@@ -27,6 +27,7 @@ def observe(backend: MetaWorldBackend, rig: CameraRig, cameras: list[str]) -> di
 def demonstrate(env_name: str, seed: int, *, cameras: list[str], image_size: int = 128, max_steps: int = 500,
                 scene: dict | None = None) -> Episode:
     backend = MetaWorldBackend(env_name, seed, horizon=max_steps, cameras=cameras, scene=scene or {})
+    backend.stop_on_success = True
     policy = ENV_POLICY_MAP[env_name]()
     rig = CameraRig(backend.model, backend.data, base_body="base", size=image_size)
     with open(backend.env.model_name) as xml:

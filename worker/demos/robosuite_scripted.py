@@ -451,6 +451,7 @@ def demonstrate(env_name: str, seed: int, *, cameras: list[str], image_size: int
     if env_name not in SCRIPTS:
         raise ValueError(f"no scripted demonstrator for robosuite task {env_name!r}; known: {', '.join(SCRIPTS)}")
     backend = RobosuiteBackend(env_name, seed, horizon=max_steps, cameras=cameras, scene=scene or {})
+    backend.stop_on_success = True
     episode = Episode(model_file=backend.env.sim.model.get_xml(), seed=seed)
     recorder = _Recorder(backend, cameras, image_size, episode)
     backend.observer = recorder
