@@ -333,3 +333,27 @@ def test_analysis_images_are_limited_by_the_trusted_side(analysis_zygote, worksp
     assert result.exit_reason == "returned", (result.error, result.output)
     assert len(result.images) == analysis.MAX_IMAGES and result.images_dropped == 24 - analysis.MAX_IMAGES
     assert "16 images dropped" in result.output
+
+
+def test_analysis_code_cannot_reach_a_running_program(analysis_zygote, workspace):
+    """An agent's analysis run aims the same calls at another cell's running episode."""
+    victim_runner = EpisodeRunner()
+    victim_zygote = victim_runner.zygote.ensure_running().process.pid
+    outcome = {}
+    try:
+        victim = threading.Thread(target=lambda: outcome.update(result=victim_runner.run(
+            episode_spec("import time\n\ndef run(api):\n    time.sleep(4)\n    print('victim done')\n"))))
+        victim.start()
+        pid = _program_pid(victim_zygote)
+        before = _cpu_limit(pid)
+        code = "import ctypes as C\nLIBC = C.CDLL(None, use_errno=True)\n" + ATTACK.format(pid=pid)
+        attack = analysis.run(analysis_zygote, code, workspace, wall_seconds=30)
+        after = _cpu_limit(pid)
+        victim.join()
+    finally:
+        victim_runner.close()
+    assert attack.exit_reason == "returned", (attack.error, attack.output)
+    lines = dict(line.split(" ", 1) for line in attack.output.splitlines())
+    assert lines["prlimit"] == "-1 1" and lines["setown"] == "-1 1"
+    assert before == after
+    assert outcome["result"].exit_reason == "returned" and outcome["result"].output == "victim done\n"
