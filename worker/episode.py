@@ -89,7 +89,7 @@ class EpisodeRunner:
         recorder = None
         try:
             if self.media is not None:
-                recorder = video.Recorder(spec.backend, backend)
+                recorder = video.Recorder(backend)
                 session.on_capture = recorder.on_capture
             verdict = static_check.check(spec.source)
             if not verdict.ok:  # checked at submission too; a refused program never runs

@@ -33,10 +33,6 @@ from worker.backends.cameras import CameraRig
 
 log = logging.getLogger("encore.video")
 
-SCENE_CAMERAS = {"metaworld": "corner", "robosuite": "frontview"}
-# Quarter turns (np.rot90) that stand a camera's raw render upright for people: Meta-World's corner
-# cameras are mounted upside down. Programs get the raw frames; this is for videos and start frames.
-UPRIGHT_TURNS = {"metaworld": 2}
 VIDEO_SIZE = 160
 START_FRAME_SIZE = 256
 FRAME_INTERVAL_S = 0.2
@@ -48,18 +44,18 @@ VIDEOS, FRAMES = "videos", "frames"
 VIDEO_SUFFIX, FRAME_SUFFIX = ".webm", ".jpg"
 VIDEO_MEDIA_TYPE = "video/webm"
 
-def scene_rig(backend_name: str, backend: Backend, size: int) -> CameraRig:
+def scene_rig(backend: Backend, size: int) -> CameraRig:
     rig = CameraRig(backend.model, backend.data, base_body=None, size=size)
-    if backend_name == "robosuite":  # visual geoms only, no marker sites (as the backend's own captures)
-        from worker.backends.robosuite import VISUAL_GEOM_GROUPS
-
-        rig.renderer.option.geomgroup[:] = VISUAL_GEOM_GROUPS
+    groups = backend.descriptor.visual_geom_groups
+    if groups is not None:  # what the backend's own captures draw (e.g. no marker sites)
+        rig.renderer.option.geomgroup[:] = groups
         rig.renderer.option.sitegroup[:] = 0
     return rig
 
 
-def upright(backend_name: str, rgb: np.ndarray) -> np.ndarray:
-    turns = UPRIGHT_TURNS.get(backend_name, 0)
+def upright(backend: Backend, rgb: np.ndarray) -> np.ndarray:
+    """Programs get the raw frames; people get them upright (some scene cameras are mounted upside down)."""
+    turns = backend.descriptor.upright_turns
     return np.ascontiguousarray(np.rot90(rgb, turns)) if turns else rgb
 
 
@@ -67,9 +63,9 @@ class Recorder:
     """Installed on a backend for one episode: a scene-camera frame every few control steps (through
     the backend's step hook) and a copy of each frame the program captures (through the session's)."""
 
-    def __init__(self, backend_name: str, backend: Backend, size: int = VIDEO_SIZE):
-        self.backend_name, self.backend, self.size = backend_name, backend, size
-        self.camera = SCENE_CAMERAS.get(backend_name)
+    def __init__(self, backend: Backend, size: int = VIDEO_SIZE):
+        self.backend, self.size = backend, size
+        self.camera = backend.descriptor.scene_camera
         self.every = max(1, round(FRAME_INTERVAL_S / backend.control_period))
         self.fps = 1.0 / (self.every * backend.control_period)
         self.frames: list[np.ndarray] = []
@@ -92,8 +88,8 @@ class Recorder:
         started = time.perf_counter()
         try:
             if self._rig is None:
-                self._rig = scene_rig(self.backend_name, self.backend, self.size)
-            self.frames.append(upright(self.backend_name, self._rig.rgb(self.camera)))
+                self._rig = scene_rig(self.backend, self.size)
+            self.frames.append(upright(self.backend, self._rig.rgb(self.camera)))
             self._last_step = self.backend.steps
         except Exception as exc:  # a video is never worth an episode
             self.failure = f"{type(exc).__name__}: {exc}"
@@ -165,8 +161,8 @@ def start_frame(backend_name: str, env_name: str, seed: int, *, scene: dict, cam
 
     backend = make_backend(backend_name, env_name, seed, horizon=horizon, cameras=cameras, scene=scene)
     try:
-        rig = scene_rig(backend_name, backend, size)
-        return encode_png(upright(backend_name, rig.rgb(SCENE_CAMERAS[backend_name])))
+        rig = scene_rig(backend, size)
+        return encode_png(upright(backend, rig.rgb(backend.descriptor.scene_camera)))
     finally:
         backend.close()
 

@@ -2,8 +2,13 @@ from __future__ import annotations
 
 import abc
 import time
+from importlib.metadata import version
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from worker.backends.descriptor import Descriptor
 
 
 class EpisodeEnded(Exception):
@@ -25,6 +30,7 @@ class Backend(abc.ABC):
     perception: `segmentation` holds per-pixel codes and `labels` maps each code to its names.
     """
 
+    descriptor: "Descriptor"  # the backend's facts (worker/backends/descriptor.py)
     control_period: float  # seconds per control step
     arms: tuple[str, ...] = ("right",)
 
@@ -116,8 +122,9 @@ class Backend(abc.ABC):
         _gripper_qpos, _joint_pos): what a demonstration records, in the same frames the API uses."""
         raise NotImplementedError(f"{type(self).__name__} cannot report robot observations")
 
-    @abc.abstractmethod
-    def versions(self) -> dict: ...
+    def versions(self) -> dict:
+        """The versions of what changes this backend's results (recorded with every result)."""
+        return {package: version(package) for package in self.descriptor.packages}
 
     def close(self) -> None:
         """Release renderers and simulator memory."""

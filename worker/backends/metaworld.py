@@ -2,16 +2,28 @@
 
 from __future__ import annotations
 
-from importlib.metadata import version
-
-import gymnasium
 import mujoco
 import numpy as np
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
+from worker.backends.descriptor import Descriptor
 
+DESCRIPTOR = Descriptor(
+    name="metaworld",
+    implementation="worker.backends.metaworld:MetaWorldBackend",
+    demonstrator="worker.demos.metaworld_expert:demonstrate",
+    env_type=100,  # ours: robomimic has no number for Meta-World
+    control_period=0.0125,  # 5 substeps of 2.5 ms
+    demo_cameras=("corner", "topview", "gripperPOV"),
+    scene_camera="corner",
+    upright_turns=2,  # the corner cameras are mounted upside down
+    action_components=("dx (1.0 = 1 cm)", "dy (1.0 = 1 cm)", "dz (1.0 = 1 cm)", "grip effort (-1 open .. +1 close)"),
+    gripper_component=3,
+    jaw_open_m=0.0943,  # its finger joints measure closure: pad-to-pad distance open, measured on 3.1.1
+    packages=("mujoco", "metaworld", "gymnasium", "numpy"),
+)
 CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
 
 MOVE_TOLERANCE_M = 0.003
@@ -28,7 +40,7 @@ ROTATION_TOLERANCE = 1e-2
 POS_MARGIN_M = 0.08  # how far past the stock range the Pos axis puts the object
 
 # The jaw: two slide joints driven by position actuators (kp 400) whose targets are +a and -a.
-JAW_OPEN_M = 0.0943  # pad-to-pad distance, measured on 3.1.1
+JAW_OPEN_M = DESCRIPTOR.jaw_open_m
 JAW_RIGHT_TRAVEL_M = 0.04
 JAW_LEFT_TRAVEL_M = 0.03
 ACTUATOR_KP = 400.0
@@ -36,7 +48,8 @@ ARM_JOINTS = [f"right_j{i}" for i in range(7)]
 
 
 class MetaWorldBackend(Backend):
-    control_period = 0.0125  # 5 substeps of 2.5 ms
+    descriptor = DESCRIPTOR
+    control_period = DESCRIPTOR.control_period
 
     def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
         unknown = set(scene) - {"layout"}
@@ -158,14 +171,6 @@ class MetaWorldBackend(Backend):
             "robot0_eef_quat": eef["quat"],
             "robot0_gripper_qpos": np.array([self.data.joint("r_close").qpos[0], self.data.joint("l_close").qpos[0]]),
             "robot0_joint_pos": np.array([self.data.joint(j).qpos[0] for j in ARM_JOINTS]),
-        }
-
-    def versions(self) -> dict:
-        return {
-            "mujoco": mujoco.__version__,
-            "metaworld": version("metaworld"),
-            "gymnasium": gymnasium.__version__,
-            "numpy": np.__version__,
         }
 
     def close(self) -> None:

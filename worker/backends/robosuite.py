@@ -35,6 +35,7 @@ from scipy.spatial.transform import Rotation
 
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
+from worker.backends.descriptor import Descriptor
 
 
 class _QuietRobosuite(logging.Filter):
@@ -117,6 +118,19 @@ FINGER_TRAVEL_M = 0.04
 JAW_OPEN_M = 2 * FINGER_TRAVEL_M
 VISUAL_GEOM_GROUPS = (0, 1, 0, 0, 0, 0)  # robosuite: 0 collision, 1 visual, 2 eef-target markers
 
+DESCRIPTOR = Descriptor(
+    name="robosuite",
+    implementation="worker.backends.robosuite:RobosuiteBackend",
+    demonstrator="worker.demos.robosuite_scripted:demonstrate",
+    env_type=1,  # robomimic's EnvType.ROBOSUITE_TYPE
+    control_period=1.0 / CONTROL_FREQ,
+    demo_cameras=("agentview", "robot0_eye_in_hand"),
+    task_demo_cameras={"TwoArmHandover": ("agentview", "robot0_eye_in_hand", "robot1_eye_in_hand")},
+    scene_camera="frontview",
+    visual_geom_groups=VISUAL_GEOM_GROUPS,
+    packages=("mujoco", "robosuite", "numpy"),
+)
+
 
 def _controller_config() -> dict:
     """The composite BASIC controller with the arm's OSC_POSE taking absolute world-frame poses."""
@@ -138,7 +152,8 @@ def _samplers(sampler):
 
 
 class RobosuiteBackend(Backend):
-    control_period = 1.0 / CONTROL_FREQ
+    descriptor = DESCRIPTOR
+    control_period = DESCRIPTOR.control_period
 
     def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
         if env_name not in TASKS:
@@ -398,9 +413,6 @@ class RobosuiteBackend(Backend):
         if self._model_file is None:
             self._model_file = self.env.sim.model.get_xml()
         return self._model_file
-
-    def versions(self) -> dict:
-        return {"mujoco": mujoco.__version__, "robosuite": robosuite.__version__, "numpy": np.__version__}
 
     def close(self) -> None:
         if self._rig is not None:

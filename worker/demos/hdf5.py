@@ -19,7 +19,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-ENV_TYPES = {"robosuite": 1, "metaworld": 100}  # robomimic's EnvType numbers; 100 is ours for Meta-World
+from worker.backends import descriptor
+
 
 
 @dataclass
@@ -49,7 +50,7 @@ def write(path: Path, *, backend: str, env_name: str, env_kwargs: dict, instruct
           episodes: list[Episode]) -> None:
     with h5py.File(path, "w") as f:
         data = f.create_group("data")
-        data.attrs["env_args"] = json.dumps({"env_name": env_name, "env_type": ENV_TYPES[backend],
+        data.attrs["env_args"] = json.dumps({"env_name": env_name, "env_type": descriptor(backend).env_type,
                                              "env_kwargs": env_kwargs})
         data.attrs["env"] = env_name
         data.attrs["problem_info"] = json.dumps({"language_instruction": instruction, "backend": backend})

@@ -5,11 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from server.catalog import builtin
+from worker.backends import descriptor
 from worker.demos import hdf5
 
 DEMO_SEEDS_FROM = 1000  # far from the development (51-65) and sealed (1-50) bands
-DEMO_CAMERAS = {"metaworld": ["corner", "topview", "gripperPOV"], "robosuite": ["agentview", "robot0_eye_in_hand"]}
-TASK_DEMO_CAMERAS = {"rs.two-arm-handover": ["agentview", "robot0_eye_in_hand", "robot1_eye_in_hand"]}
 
 
 def task_by_id(task_id: str) -> builtin.TaskDef:
@@ -25,7 +24,7 @@ def backend_of(task: builtin.TaskDef) -> str:
 
 def demo_cameras(task: builtin.TaskDef) -> list[str]:
     """The views a demonstration of the task records: its backend's, or the task's own where it has more arms."""
-    return list(TASK_DEMO_CAMERAS.get(task.id, DEMO_CAMERAS[backend_of(task)]))
+    return descriptor(backend_of(task)).cameras_for_demos(task.env_name)
 
 
 def record(task_id: str, count: int, path: Path, *, first_seed: int = DEMO_SEEDS_FROM, image_size: int = 128,
@@ -33,7 +32,7 @@ def record(task_id: str, count: int, path: Path, *, first_seed: int = DEMO_SEEDS
     """Record `count` successful demonstrations (skipping seeds the demonstrator fails on)."""
     task = task_by_id(task_id)
     backend = backend_of(task)
-    demonstrate = _demonstrator(backend)
+    demonstrate = descriptor(backend).demonstrate()
     cameras = demo_cameras(task)
     episodes, seed = [], first_seed
     while len(episodes) < count and seed < first_seed + count * max_attempts:
@@ -46,15 +45,3 @@ def record(task_id: str, count: int, path: Path, *, first_seed: int = DEMO_SEEDS
     hdf5.write(path, backend=backend, env_name=task.env_name, env_kwargs={"cameras": cameras, "image_size": image_size},
                instruction=task.intent, episodes=episodes)
     return episodes
-
-
-def _demonstrator(backend: str):
-    if backend == "metaworld":
-        from worker.demos.metaworld_expert import demonstrate
-
-        return demonstrate
-    if backend == "robosuite":
-        from worker.demos.robosuite_scripted import demonstrate
-
-        return demonstrate
-    raise ValueError(f"no demonstrator for the {backend} backend")

@@ -24,9 +24,10 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from worker import backends
 from worker.distill import BUILDER_VERSION
 from worker.distill.reader import ArmSignals, Demo, DemoFile
-from worker.distill.signals import GripperEvent, gripper_channels, gripper_events, keyframes
+from worker.distill.signals import GripperEvent, gripper_events, keyframes
 
 SCHEMA = "encore.pack/1"
 VARIANTS = ("full", "images", "raw")
@@ -41,10 +42,6 @@ UNITS = {
     "t": "control step (0-based)", "time_s": "seconds since the demonstration began",
     "eef_pos": "metres, robot base frame", "eef_quat": "unit quaternion as recorded (w, x, y, z)",
     "gripper_width": "metres between the fingers", "joints": "radians", "width": "metres between the fingers",
-}
-ACTION_COMPONENTS = {
-    "metaworld": ["dx (1.0 = 1 cm)", "dy (1.0 = 1 cm)", "dz (1.0 = 1 cm)", "grip effort (-1 open .. +1 close)"],
-    "robosuite": None,  # described per arm below
 }
 
 
@@ -99,7 +96,8 @@ def _with_arm_signals(demo: Demo, renderer: StateReplay | None) -> Demo:
 # --- the distilled variants -------------------------------------------------------------------------
 def _distilled(demo_file: DemoFile, demo: Demo, intent: str, variant: str, renderer) -> dict[str, bytes]:
     arms = sorted(demo.arms) or ["robot0"]
-    events = gripper_events(demo.actions, gripper_channels(demo.actions.shape[1], demo_file.backend, arms))
+    channels = backends.descriptor(demo_file.backend).gripper_channels(demo.actions.shape[1], arms)
+    events = gripper_events(demo.actions, channels)
     selected = keyframes(demo.length, events, [demo.arms[a].eef_pos for a in sorted(demo.arms)])
     period = demo_file.control_period
     strip_steps = {i: _strip_steps(e.t, demo.length, period) for i, e in enumerate(events)}
@@ -197,8 +195,8 @@ def _state_columns(demo: Demo, arm: str, steps: list[int]) -> dict:
 
 
 def _action_description(demo_file: DemoFile, demo: Demo, arms: list[str]) -> dict:
-    components = ACTION_COMPONENTS.get(demo_file.backend)
-    if components is None or len(components) != demo.actions.shape[1]:
+    components = list(backends.descriptor(demo_file.backend).action_components or []) or None
+    if components is None or len(components) != demo.actions.shape[1]:  # described per arm
         per_arm = demo.actions.shape[1] // len(arms)
         components = [f"{arm} {name}" for arm in arms
                       for name in [f"arm command {i}" for i in range(per_arm - 1)] + ["grip (-1 open .. +1 close)"]]

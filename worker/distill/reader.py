@@ -15,15 +15,14 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-CONTROL_PERIOD = {"metaworld": 0.0125, "robosuite": 0.05}
-ENV_TYPE_BACKEND = {1: "robosuite", 100: "metaworld"}
+from worker import backends
+
 # robomimic spellings first, then LIBERO's.
 EEF_POS = ("{arm}_eef_pos", "ee_pos")
 EEF_QUAT = ("{arm}_eef_quat", "ee_ori")
 GRIPPER_QPOS = ("{arm}_gripper_qpos", "gripper_states")
 JOINT_POS = ("{arm}_joint_pos", "joint_states")
 IMAGE_SUFFIXES = ("_image", "_rgb")
-META_WORLD_JAW_OPEN_M = 0.0943
 
 
 class DemoFileError(ValueError):
@@ -72,8 +71,9 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
         data = handle["data"]
         env_args = _json_attr(data, "env_args")
         problem = _json_attr(data, "problem_info")
-        backend = backend or ENV_TYPE_BACKEND.get(env_args.get("env_type")) or problem.get("backend")
-        if backend not in CONTROL_PERIOD:
+        backend = backend or getattr(backends.by_env_type(env_args.get("env_type")), "name", None) \
+            or problem.get("backend")
+        if backend not in backends.available():
             raise DemoFileError("cannot tell the simulator of this file: give its task")
         env_name = env_args.get("env_name") or _text(data.attrs.get("env", ""))
         demo_keys = sorted((k for k in data if k.startswith("demo")), key=_demo_number)
@@ -84,7 +84,7 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
             backend=backend,
             env_name=env_name,
             instruction=instruction or problem.get("language_instruction", ""),
-            control_period=1.0 / control_freq if control_freq else CONTROL_PERIOD[backend],
+            control_period=1.0 / control_freq if control_freq else backends.descriptor(backend).control_period,
             demos=[_demo(data[k], k, backend) for k in demo_keys],
         )
 
@@ -150,19 +150,10 @@ def arm_signals(obs, length: int, backend: str) -> dict[str, ArmSignals]:
         arms[arm] = ArmSignals(
             eef_pos=eef_pos[:, :3],
             eef_quat=_find(obs, EEF_QUAT if index == 0 else EEF_QUAT[:1], arm, length),
-            gripper_width=_width(qpos, backend) if qpos is not None else None,
+            gripper_width=backends.descriptor(backend).jaw_width(qpos) if qpos is not None else None,
             joints=_find(obs, JOINT_POS if index == 0 else JOINT_POS[:1], arm, length),
         )
     return arms
-
-
-def _width(qpos: np.ndarray, backend: str) -> np.ndarray:
-    """Jaw opening in metres from the finger joints."""
-    if qpos.ndim == 1 or qpos.shape[1] == 1:
-        return np.abs(qpos.reshape(-1)) * 2
-    if backend == "metaworld":
-        return META_WORLD_JAW_OPEN_M - (qpos[:, 0] - qpos[:, 1])
-    return qpos[:, 0] - qpos[:, 1]
 
 
 def _images(obs, length: int) -> dict[str, np.ndarray]:

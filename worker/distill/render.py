@@ -8,8 +8,6 @@ import numpy as np
 from worker.distill.pack import StateReplay
 from worker.distill.reader import ArmSignals, Demo, arm_signals
 
-DEFAULT_CAMERAS = {"metaworld": ["corner", "topview", "gripperPOV"], "robosuite": ["agentview", "robot0_eye_in_hand"]}
-
 
 def needs_replay(demo: Demo) -> bool:
     return not demo.images or not demo.arms
@@ -17,10 +15,10 @@ def needs_replay(demo: Demo) -> bool:
 
 class StateRenderer(StateReplay):
     def __init__(self, backend: str, env_name: str, cameras: list[str] | None = None, size: int = 128):
-        from worker.backends import make_backend
+        from worker.backends import descriptor, make_backend
 
         self.backend_name = backend
-        self.cameras = cameras or DEFAULT_CAMERAS[backend]
+        self.cameras = cameras or list(descriptor(backend).demo_cameras)
         self.size = size
         self.backend = make_backend(backend, env_name, 0, horizon=1, cameras=self.cameras, scene={})
 

@@ -25,14 +25,6 @@ class GripperEvent:
     command_after: float
 
 
-def gripper_channels(action_dim: int, backend: str, arms: list[str]) -> dict[str, int]:
-    """Which action component commands each arm's gripper."""
-    if backend == "metaworld":
-        return {arms[0]: 3}
-    per_arm = action_dim // max(len(arms), 1)
-    return {arm: (i + 1) * per_arm - 1 for i, arm in enumerate(arms)}
-
-
 def gripper_events(actions: np.ndarray, channels: dict[str, int]) -> list[GripperEvent]:
     events = []
     for arm, channel in channels.items():
