@@ -13,7 +13,7 @@ COPY sandbox sandbox
 COPY worker worker
 COPY web web
 COPY migrations migrations
-RUN pip install --no-cache-dir ".[postgres]"
+RUN pip install --no-cache-dir ".[sim,postgres]"
 
 # Workers run unprivileged: in a container the jail keeps rlimits, Landlock and seccomp (see README).
 RUN useradd --create-home --uid 10001 encore && mkdir /data && chown encore /data

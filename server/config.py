@@ -24,6 +24,11 @@ class Settings(BaseSettings):
     workers: int = Field(default_factory=lambda: os.cpu_count() or 1, description="worker loops to run")
     executor: str = Field(default="local", description="where worker loops run: local processes, or ray")
     ray_address: str | None = Field(default=None, description="a Ray cluster; unset starts a local Ray instance")
+    # Worker environments of their own (worker/environments.py): LIBERO's needs robosuite 1.4.
+    libero_workers: int = Field(default=0, description="LIBERO workers `encore serve` starts beside its own "
+                                "(`make serve` asks for 1 where the LIBERO environment is installed)")
+    libero_python: Path | None = Field(default=None, description="the LIBERO environment's interpreter "
+                                       "(default: .venv-libero/bin/python at the checkout's root)")
 
     # Leases: a worker renews its lease while an episode runs; an expired lease is reclaimed.
     # A worker, its zygote and its programs share one CPU: a request then crosses no CPU boundary

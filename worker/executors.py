@@ -128,6 +128,8 @@ class RayWorker:
 def make_executor(settings: Settings):
     if settings.executor == "ray":
         return RayExecutor(settings, settings.workers, settings.ray_address)
-    if settings.executor == "local":
-        return LocalExecutor(settings, settings.workers)
+    if settings.executor == "local":  # and the workers of LIBERO's environment, where it is installed
+        from worker.environments import WithOtherEnvironments
+
+        return WithOtherEnvironments(LocalExecutor(settings, settings.workers), settings)
     raise ValueError(f"unknown executor {settings.executor!r}: local or ray")

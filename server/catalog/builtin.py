@@ -132,6 +132,12 @@ TASKS += [
                arms="two, 'robot0' (or 0) and 'robot1' (or 1), side by side"),
 ]
 
+# LIBERO-PRO, the paper's own benchmark: 3 suites x 10 tasks x (stock, pos, task), run by LIBERO workers.
+from server.catalog import libero_catalog  # noqa: E402
+
+SUITES += libero_catalog.suite_defs(SuiteDef)
+TASKS += libero_catalog.tasks(TaskDef, Axis)
+
 
 @dataclass(frozen=True)
 class CellDef:

@@ -36,6 +36,10 @@ def cmd_serve(args) -> None:
 
 
 def cmd_worker(args) -> None:
+    if args.env:  # run in that worker environment's interpreter (worker/environments.py)
+        from worker.environments import reexec_worker
+
+        reexec_worker(args.env, sys.argv[1:], settings_from(args))
     from worker.main import main
 
     main(settings_from(args), args.name)
@@ -449,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("worker", parents=[local], help="run one worker process against the database")
     p.add_argument("--name")
     p.add_argument("--cpu", type=int, help="pin the worker and its programs to this CPU")
+    p.add_argument("--env", choices=["main", "libero"],
+                   help="the worker environment to run in (libero: .venv-libero, LIBERO-PRO on robosuite 1.4)")
     p.set_defaults(func=cmd_worker)
     commands.add_parser("migrate", parents=[local], help="upgrade the database to the latest schema").set_defaults(func=cmd_migrate)
     p = commands.add_parser("doctor", help="which jail layers and simulators this machine offers")

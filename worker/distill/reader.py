@@ -71,8 +71,13 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
         data = handle["data"]
         env_args = _json_attr(data, "env_args")
         problem = _json_attr(data, "problem_info")
-        backend = backend or getattr(backends.by_env_type(env_args.get("env_type")), "name", None) \
-            or problem.get("backend")
+        # LIBERO's files say robosuite (env_type 1) like robosuite's own: they are told apart by what only
+        # LIBERO writes (its task file's name, its problem's name, a libero_* environment)
+        backend = backend or _libero(data, env_args, problem) \
+            or getattr(backends.by_env_type(env_args.get("env_type")), "name", None) or problem.get("backend")
+        if backend == "libero" and backend not in backends.available():
+            raise DemoFileError("a LIBERO demonstration file: it is read in the LIBERO worker environment "
+                                "(.venv-libero), where the libero backend is installed")
         if backend not in backends.available():
             raise DemoFileError("cannot tell the simulator of this file: give its task")
         env_name = env_args.get("env_name") or _text(data.attrs.get("env", ""))
@@ -87,6 +92,13 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
             control_period=1.0 / control_freq if control_freq else backends.descriptor(backend).control_period,
             demos=[_demo(data[k], k, backend) for k in demo_keys],
         )
+
+
+def _libero(data, env_args: dict, problem: dict) -> str | None:
+    env_name = str(env_args.get("env_name") or _text(data.attrs.get("env", "")))
+    if "bddl_file_name" in data.attrs or "problem_name" in problem or env_name.lower().startswith("libero"):
+        return "libero"
+    return None
 
 
 def _demo_number(key: str) -> int:
