@@ -14,6 +14,7 @@ from server.auth.endpoints import router as keys_router
 from server.catalog.endpoints import router as catalog_router
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
+from server import error_handlers
 from server.errors import DomainError
 from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
@@ -40,6 +41,8 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     @app.exception_handler(DomainError)
     async def domain_error(_request: Request, exc: DomainError):
         return JSONResponse(status_code=exc.status_code, content={"detail": exc.message, **exc.extra})
+
+    error_handlers.install(app)
 
     @app.get(f"{API_PREFIX}/health", tags=["meta"])
     def health():

@@ -13,6 +13,8 @@ from server.errors import Forbidden, Unauthorized
 
 
 def get_session(request: Request) -> Iterator[Session]:
+    """One transaction per request. Used as SessionDep (scope "function"): it commits when the route
+    returns and before the response is sent, so a 2xx always means committed and a failed commit is an error."""
     with request.app.state.sessions() as session, session.begin():
         yield session
 
@@ -24,7 +26,10 @@ def presented_key(request: Request) -> str | None:
     return request.headers.get("x-api-key") or request.cookies.get("encore_key")
 
 
-def get_principal(request: Request, session: Annotated[Session, Depends(get_session)]) -> Principal:
+SessionDep = Annotated[Session, Depends(get_session, scope="function")]
+
+
+def get_principal(request: Request, session: SessionDep) -> Principal:
     key = presented_key(request)
     if not key:
         raise Unauthorized("missing API key: send it as 'Authorization: Bearer <key>'")
@@ -40,6 +45,5 @@ def get_admin(principal: Annotated[Principal, Depends(get_principal)]) -> Princi
     return principal
 
 
-SessionDep = Annotated[Session, Depends(get_session)]
 PrincipalDep = Annotated[Principal, Depends(get_principal)]
 AdminDep = Annotated[Principal, Depends(get_admin)]

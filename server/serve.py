@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import signal
 
 import uvicorn
 
@@ -15,6 +16,7 @@ from server.database import make_engine, make_sessionmaker, transaction, upgrade
 from worker.executors import make_executor
 
 log = logging.getLogger("encore.serve")
+HTTP_GRACE_SECONDS = 2  # open requests and event streams get this long; the workers' grace follows
 
 
 def prepare(settings: Settings) -> str | None:
@@ -46,10 +48,23 @@ def serve(settings: Settings) -> None:
     print(f"  dashboard  {base}/", flush=True)
     if admin_key:
         print(f"  admin key  {admin_key}  (also in {settings.data_dir / 'admin.key'})", flush=True)
-    executor = make_executor(settings).start()
-    agents = AgentRunner(settings, f"http://127.0.0.1:{settings.port}", settings.agent_concurrency).start()
+    executor = agents = None
+    # uvicorn shuts down on SIGTERM, then raises it again: with the default action the process would die
+    # there, before the workers are stopped. This handler turns it into an exit that runs the finally.
+    signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
-        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info")
+        executor = make_executor(settings).start()
+        agents = AgentRunner(settings, f"http://127.0.0.1:{settings.port}", settings.agent_concurrency).start()
+        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info",
+                    timeout_graceful_shutdown=HTTP_GRACE_SECONDS)
     finally:
-        agents.stop()
-        executor.stop()
+        for sig in (signal.SIGTERM, signal.SIGINT):  # stopping is bounded; a second signal must not cut it short
+            signal.signal(sig, signal.SIG_IGN)
+        if agents is not None:
+            agents.stop()
+        if executor is not None:
+            executor.stop()
+
+
+def _exit_on_signal(signum, _frame) -> None:
+    raise SystemExit(128 + signum)

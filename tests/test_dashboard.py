@@ -387,13 +387,14 @@ def test_the_workers_page_shows_leases_and_failures_but_nothing_per_episode_of_a
     assert queue.record_result(sessions, queue.claim(sessions, "w1", 30), result(True, "ok", store_media(settings)))
     client.post(f"{API}/versions/{version['id']}/freeze", headers=agent)
     client.post(f"{API}/cells/{PICK_PLACE_CELL}/seal", headers=auth(keys["admin"]))
-    assert queue.record_infra_failure(sessions, queue.claim(sessions, "w1", 30), "sealed-infra-secret", 3)
+    failed = queue.claim(sessions, "w1", 30)
+    assert queue.record_infra_failure(sessions, failed, "sealed-infra-secret", 3)
     retried = queue.claim(sessions, "w1", 30)
-    assert (retried.kind, retried.seed, retried.attempt) == ("sealed", 1, 2)
+    assert (retried.kind, retried.seed, retried.attempt) == ("sealed", failed.seed, 2)
 
     text = client.get("/workers", headers=cookie(keys["admin"])).text
     assert "w1" in text and "4242" in text and "session + seccomp" in text and "dev-infra-boom" in text
-    assert "sealed-infra-secret" not in text and "1 infrastructure failure(s) so far" in text
-    assert "attempt 2" not in text and "(sealed)" in text  # a retry inside the band would tell of a failure
+    assert "sealed-infra-secret" not in text and "so far" not in text  # not even how many failed, until released
+    assert "attempt 2" not in text and "(sealed band)" in text and f"seed {failed.seed}" not in text
     assert client.get("/workers", headers=cookie(keys["agent"])).status_code == 403
     assert client.get("/workers", follow_redirects=False).status_code == 303

@@ -30,6 +30,8 @@ def workers_page(request: Request):
             if episode is not None and run is not None:
                 doing = Safe(f'{link(f"/runs/{run.id}", f"run {run.id}")} seed {esc(episode.seed)} '
                              f'({esc(run.kind)}{esc(_attempt(episode, run))})')
+            elif run is not None:  # an episode of a sealed band: which one is not told
+                doing = Safe(f'{link(f"/runs/{run.id}", f"run {run.id}")} (sealed band)')
             rows.append([worker.id, worker.host, worker.pid, when(worker.started_at),
                          Safe(f'{esc(ago(worker.heartbeat_at, now))} {badge("stale", "bad") if stale else ""}'),
                          doing, " + ".join((worker.info or {}).get("jail") or []) or "-"])
@@ -39,9 +41,12 @@ def workers_page(request: Request):
         counts = monitoring.queue_counts(session)
         queue_rows = []
         for kind, by_state in sorted(counts.items()):
+            if kind == "sealed":
+                queue_rows.append([kind, "-", "-", by_state.get("finished", 0), "-"])
+                continue
             finished = by_state.get("done", 0) + by_state.get("failed", 0)
-            failed = "-" if kind == "sealed" else by_state.get("failed", 0)
-            queue_rows.append([kind, by_state.get("queued", 0), by_state.get("leased", 0), finished, failed])
+            queue_rows.append([kind, by_state.get("queued", 0), by_state.get("leased", 0), finished,
+                               by_state.get("failed", 0)])
         body += section("Queue", table(["runs", "queued", "leased", "finished", "failed (infrastructure)"], queue_rows,
                                        cls="compact"),
                         note="Episodes by state. Sealed bands count finished episodes only; their failures are "
@@ -51,27 +56,25 @@ def workers_page(request: Request):
                        x.episode.seed, x.episode.lease_owner, _attempt(x.episode, x.run).removeprefix(", attempt ") or "-",
                        Safe(f"{when(x.episode.lease_expires_at)} ({esc(ago(x.episode.lease_expires_at, now))})")]
                       for x in monitoring.leased(session)]
+        lease_rows += [[link(f"/runs/{run_id}", f"run {run_id}"), "sealed", "-", f"{n} episode(s)", "-", "-", "-"]
+                       for run_id, n in monitoring.sealed_leases(session).items()]
         body += section("Leased episodes", table(["run", "kind", "cell", "seed", "owner", "attempt", "lease expires"],
-                                                 lease_rows))
+                                                 lease_rows),
+                        note="Of a sealed band only how many are leased: which seeds, and when, is released with it.")
 
-        failure_rows, hidden = [], {}
+        failure_rows = []
         for x in monitoring.with_infrastructure_errors(session):
-            if not released(x.run):  # a sealed band's per-episode failures are released with it
-                hidden[x.run.id] = hidden.get(x.run.id, 0) + len(x.episode.infra_errors)
-                continue
             last = x.episode.infra_errors[-1]
             failure_rows.append([
                 link(f"/runs/{x.run.id}/episodes/{x.episode.seed}", f"run {x.run.id} seed {x.episode.seed}"),
                 x.run.kind, x.episode.state, len(x.episode.infra_errors), last.get("at", ""),
                 Safe(f'<details><summary>{esc(str(last.get("error", ""))[:120])}</summary>'
                      f'<pre class="small">{esc(last.get("error", ""))}</pre></details>')])
-        notes = "".join(f'<p class="note">Sealed run {link(f"/runs/{run_id}", run_id)}: {n} infrastructure failure(s) '
-                        f'so far; which episodes, and why, is released with the band.</p>' for run_id, n in hidden.items())
         body += section("Infrastructure failures",
-                        table(["episode", "kind", "state", "failures", "last at", "last error"], failure_rows)
-                        + Safe(notes),
+                        table(["episode", "kind", "state", "failures", "last at", "last error"], failure_rows),
                         note="The worker, not the program, failed: the episode was retried, or failed after "
-                             f"{settings.max_attempts} attempts.")
+                             f"{settings.max_attempts} attempts. A sealed band's failures, even how many, are "
+                             "released with the band.")
         return html_page("Workers and the queue", body, principal, active="/workers")
 
 

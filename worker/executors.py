@@ -21,7 +21,7 @@ from server.config import Settings
 
 log = logging.getLogger("encore.executor")
 RESTART_BACKOFF_SECONDS = 2.0
-STOP_GRACE_SECONDS = 10.0
+STOP_GRACE_SECONDS = 6.0  # then SIGKILL: `encore serve` must be gone, workers and zygotes too, within 10 s
 
 
 def worker_environment(settings: Settings) -> dict:
@@ -33,7 +33,8 @@ def worker_environment(settings: Settings) -> dict:
 
 
 class LocalExecutor:
-    """`encore worker` processes, each pinned to a CPU, restarted if one dies."""
+    """`encore worker` processes, each pinned to a CPU, restarted if one dies, and gone when this process is
+    (each watches for its supervisor's death: see WorkerLoop.watch_supervisor in worker/main.py)."""
 
     def __init__(self, settings: Settings, count: int):
         self.settings, self.count = settings, count
@@ -43,7 +44,7 @@ class LocalExecutor:
 
     def _spawn(self, index: int) -> subprocess.Popen:
         command = [sys.executable, "-m", "server.cli.main", "worker", "--name", f"local-{index}-{os.getpid()}",
-                   "--cpu", str(index % (os.cpu_count() or 1))]
+                   "--cpu", str(index % (os.cpu_count() or 1)), "--supervisor", str(os.getpid())]
         return subprocess.Popen(command, env=worker_environment(self.settings))
 
     def start(self) -> "LocalExecutor":
@@ -60,6 +61,8 @@ class LocalExecutor:
 
     def stop(self) -> None:
         self._stopping.set()
+        if self._monitor.is_alive():
+            self._monitor.join()  # so that no restart slips in after the workers were told to stop
         for process in self.processes:
             if process.poll() is None:
                 process.terminate()

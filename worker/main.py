@@ -20,6 +20,8 @@ from worker.episode import EpisodeRunner, EpisodeSpec
 
 log = logging.getLogger("encore.worker")
 REAP_EVERY_SECONDS = 5.0
+SUPERVISOR_CHECK_SECONDS = 1.0
+STOP_SECONDS = 4.0  # from a stop request to exit, episode handed back (the server gives 6 s, then SIGKILL)
 
 
 class Shutdown(BaseException):
@@ -69,12 +71,39 @@ class WorkerLoop:
         self.runner = EpisodeRunner(media=BlobStore(settings.data_dir) if settings.episode_media else None)
         self.stopping = threading.Event()
         self.busy = False
+        self.job: queue.Job | None = None
         self._last_reap = 0.0
 
     def on_signal(self, *_):
+        if self.stopping.is_set():  # Ctrl-C reaches the worker and its server's SIGTERM follows: act once
+            return
         self.stopping.set()
+        threading.Thread(target=self._exit_if_stuck, name="stop-deadline", daemon=True).start()
         if self.busy:
             raise Shutdown()
+
+    def watch_supervisor(self, pid: int) -> None:
+        """Stop as on SIGTERM within a second of process `pid` (the `encore serve` whose child this worker
+        is) being gone, however it died."""
+        def watch():
+            while os.getppid() == pid:
+                time.sleep(SUPERVISOR_CHECK_SECONDS)
+            log.warning("the server that started this worker (pid %s) is gone; stopping", pid)
+            # At the main thread itself: a signal taken by another thread would not interrupt a blocking call there.
+            signal.pthread_kill(threading.main_thread().ident, signal.SIGTERM)
+            self._exit_if_stuck()
+
+        threading.Thread(target=watch, name="supervisor-watch", daemon=True).start()
+
+    def _exit_if_stuck(self) -> None:
+        """A stopping worker is gone within STOP_SECONDS, even if cleanup hangs (a renderer's teardown
+        interrupted halfway, say): then the episode is handed back from here and the process exits. (A
+        daemon thread: it ends with the process when the worker stops in time.)"""
+        time.sleep(STOP_SECONDS)
+        if (job := self.job) is not None:
+            queue.release(self.factory, job)
+        log.error("worker %s did not stop within %s s; exiting", self.owner, STOP_SECONDS)
+        os._exit(1)
 
     def run(self) -> None:
         if self.settings.cpu is not None:  # before the zygote and any thread start, so they inherit it
@@ -93,14 +122,14 @@ class WorkerLoop:
             if job is None:
                 self.stopping.wait(self.settings.poll_seconds)
                 continue
-            self.busy = True
+            self.busy, self.job = True, job
             try:
                 self.execute(job)
             except Shutdown:
                 queue.release(self.factory, job)
                 log.info("episode %s handed back on shutdown", job.episode_id)
             finally:
-                self.busy = False
+                self.busy, self.job = False, None
 
     def execute(self, job: queue.Job) -> None:
         log.info("episode %s (run %s, seed %s, attempt %s)", job.episode_id, job.run_id, job.seed, job.attempt)
@@ -134,9 +163,11 @@ class WorkerLoop:
             queue.heartbeat(self.factory, self.owner)
 
 
-def main(settings: Settings, name: str | None = None) -> None:
+def main(settings: Settings, name: str | None = None, supervisor: int | None = None) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     loop = WorkerLoop(settings, name)
     signal.signal(signal.SIGTERM, loop.on_signal)
     signal.signal(signal.SIGINT, loop.on_signal)
+    if supervisor is not None:  # started by `encore serve`; a standalone `encore worker` has none
+        loop.watch_supervisor(supervisor)
     loop.run()

@@ -50,11 +50,6 @@ def list_cells(session: Session, principal: Principal) -> list[Cell]:
     return list(session.scalars(query))
 
 
-def lock_cell(session: Session, cell_id: str) -> Cell | None:
-    """The cell, its row locked for this transaction (freeze and seal must not race)."""
-    return session.scalar(select(Cell).where(Cell.id == cell_id).with_for_update(of=Cell))
-
-
 def get_cell(session: Session, principal: Principal, cell_id: str) -> Cell:
     """The cell, if the caller may see it; otherwise 404 (an agent learns nothing of other cells)."""
     cell = session.get(Cell, cell_id) if principal.can_see(cell_id) else None

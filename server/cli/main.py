@@ -42,7 +42,7 @@ def cmd_worker(args) -> None:
         reexec_worker(args.env, sys.argv[1:], settings_from(args))
     from worker.main import main
 
-    main(settings_from(args), args.name)
+    main(settings_from(args), args.name, args.supervisor)
 
 
 def cmd_migrate(args) -> None:
@@ -455,6 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu", type=int, help="pin the worker and its programs to this CPU")
     p.add_argument("--env", choices=["main", "libero"],
                    help="the worker environment to run in (libero: .venv-libero, LIBERO-PRO on robosuite 1.4)")
+    p.add_argument("--supervisor", type=int, metavar="PID",
+                   help="stop when this process is gone (encore serve passes its own pid)")
     p.set_defaults(func=cmd_worker)
     commands.add_parser("migrate", parents=[local], help="upgrade the database to the latest schema").set_defaults(func=cmd_migrate)
     p = commands.add_parser("doctor", help="which jail layers and simulators this machine offers")

@@ -2,13 +2,14 @@ from __future__ import annotations
 
 import hashlib
 
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from sandbox import static_check
 from server.auth.service import Principal, get_in_scope
-from server.catalog.service import get_cell, lock_cell
+from server.catalog.models import Cell
+from server.catalog.service import get_cell
 from server.database import utcnow
 from server.errors import Conflict, Invalid
 from server.programs.models import ProgramVersion
@@ -49,10 +50,14 @@ def _by_hash(session: Session, cell_id: str, sha256: str) -> ProgramVersion | No
 def freeze(session: Session, principal: Principal, version_id: int) -> ProgramVersion:
     """Select the version a cell will be judged by. Once frozen, a cell takes no versions or dev runs."""
     version = get_version(session, principal, version_id)
-    cell = lock_cell(session, version.cell_id)
-    if cell.frozen_version_id is not None:
-        raise Conflict(f"cell {cell.id} is already frozen at version {cell.frozen_version_id}")
-    cell.frozen_version_id, cell.frozen_at = version.id, utcnow()
+    # One conditional update: of two concurrent freezes exactly one matches the row (no read-then-write).
+    frozen = session.execute(
+        update(Cell).where(Cell.id == version.cell_id, Cell.frozen_version_id.is_(None))
+        .values(frozen_version_id=version.id, frozen_at=utcnow())
+    ).rowcount
+    if frozen != 1:
+        current = session.scalar(select(Cell.frozen_version_id).where(Cell.id == version.cell_id))
+        raise Conflict(f"cell {version.cell_id} is already frozen at version {current}")
     return version
 
 

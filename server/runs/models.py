@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint
+from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from server.database import Base, JSONDoc, UTCDateTime, utcnow
@@ -17,10 +17,18 @@ class EpisodeState:
     FINISHED = (DONE, FAILED)
 
 
+ONE_SEALED_RUN_PER_CELL = "uq_runs_one_sealed_per_cell"
+
+
 class Run(Base):
     """A program version on a set of seeds of one band of its cell."""
 
     __tablename__ = "runs"
+    __table_args__ = (
+        # A cell is evaluated once: the database refuses a second sealed run, however the requests race.
+        Index(ONE_SEALED_RUN_PER_CELL, "cell_id", unique=True,
+              sqlite_where=text("kind = 'sealed'"), postgresql_where=text("kind = 'sealed'")),
+    )
 
     id: Mapped[int] = mapped_column(primary_key=True)
     cell_id: Mapped[str] = mapped_column(ForeignKey("cells.id"), index=True)

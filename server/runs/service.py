@@ -1,14 +1,16 @@
 from __future__ import annotations
 
+import random
+
 from sqlalchemy import select
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog.models import Cell
-from server.catalog.service import lock_cell
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.service import get_version
-from server.runs.models import Episode, Run
+from server.runs.models import ONE_SEALED_RUN_PER_CELL, Episode, Run
 
 MAX_SEEDS_PER_RUN = 100
 
@@ -65,23 +67,36 @@ def create_dev_run(session: Session, principal: Principal, version_id: int, seed
 
 
 def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> Run:
-    """The frozen program on every seed of the cell's sealed band, once."""
-    cell = lock_cell(session, cell_id) if principal.is_admin else None
+    """The frozen program on every seed of the cell's sealed band, once (the database's unique index
+    on sealed runs decides between concurrent seals). Its episodes are claimed in a random order."""
+    cell = session.get(Cell, cell_id) if principal.is_admin else None
     if cell is None:
         raise NotFound(f"cell {cell_id!r} not found")
     if cell.frozen_version_id is None:
         raise Conflict(f"cell {cell.id} has no frozen version yet: an agent must freeze one first")
-    existing = session.scalar(select(Run).where(Run.cell_id == cell.id, Run.kind == "sealed"))
+    existing = session.scalar(select(Run.id).where(Run.cell_id == cell.id, Run.kind == "sealed"))
     if existing is not None:
-        raise Conflict(f"cell {cell.id} was already sealed (run {existing.id}); a cell is evaluated once")
+        raise Conflict(f"cell {cell.id} was already sealed (run {existing}); a cell is evaluated once")
     seeds = list(cell.sealed_seeds)
     if set(seeds) & set(cell.dev_seeds):
         raise Conflict(f"cell {cell.id}: the sealed band overlaps the development band")
     run = Run(cell_id=cell.id, version_id=cell.frozen_version_id, kind="sealed", seeds=seeds,
               created_by_key_id=principal.key_id)
-    run.episodes = [Episode(seed=s) for s in seeds]
-    session.add(run)
-    session.flush()
+    try:
+        session.add(run)
+        session.flush()
+    except IntegrityError as exc:  # a concurrent seal won (the transaction is over: touch no rows now)
+        if ONE_SEALED_RUN_PER_CELL not in str(exc.orig) and "runs.cell_id" not in str(exc.orig):
+            raise
+        raise Conflict(f"cell {cell_id} was already sealed; a cell is evaluated once") from None
+    # Workers claim by episode id: ids in a secret random order keep which seed runs when (and so each
+    # seed's duration) unknowable while the band is sealed.
+    order = list(seeds)
+    random.SystemRandom().shuffle(order)
+    for seed in order:
+        session.add(Episode(run_id=run.id, seed=seed))
+        session.flush()  # one row at a time: the ids follow this order on every database
+    session.expire(run, ["episodes"])
     return run
 
 
