@@ -15,6 +15,7 @@ from server.catalog.endpoints import router as catalog_router
 from server.config import Settings
 from server.database import make_engine, make_sessionmaker
 from server import error_handlers
+from server import openapi
 from server.errors import DomainError
 from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
@@ -37,6 +38,7 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
                    agents_router):
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
+    openapi.install(app)
 
     @app.exception_handler(DomainError)
     async def domain_error(_request: Request, exc: DomainError):
@@ -48,6 +50,6 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     def health():
         with app.state.sessions() as session:
             session.execute(text("SELECT 1"))
-        return {"status": "ok", "version": version("encore")}
+        return {"status": "ok"}
 
     return app

@@ -37,3 +37,8 @@ class BlobStore:
 
     def read(self, kind: str, sha256: str, suffix: str = "") -> bytes:
         return self.path(kind, sha256, suffix).read_bytes()
+
+
+# What workers store with each episode's result (worker/video.py writes them under these names).
+FRAMES, FRAME_SUFFIX = "frames", ".jpg"
+VIDEOS, VIDEO_SUFFIX = "videos", ".webm"

@@ -5,7 +5,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Request, Security
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
 from server.auth.service import Principal, authenticate
@@ -29,7 +30,13 @@ def presented_key(request: Request) -> str | None:
 SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 
 
-def get_principal(request: Request, session: SessionDep) -> Principal:
+BEARER = HTTPBearer(auto_error=False, description="an Encore API key (admin or agent)")
+
+
+def get_principal(request: Request, session: SessionDep,
+                  _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None) -> Principal:
+    """The caller, from `Authorization: Bearer <key>` (the document's security scheme), an X-API-Key
+    header or the dashboard's cookie."""
     key = presented_key(request)
     if not key:
         raise Unauthorized("missing API key: send it as 'Authorization: Bearer <key>'")

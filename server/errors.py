@@ -34,3 +34,9 @@ class Forbidden(DomainError):
 
 class Unauthorized(DomainError):
     status_code = 401
+
+
+class TooMany(DomainError):
+    """A development budget or the per-cell queue is spent: the request is refused and nothing is stored."""
+
+    status_code = 429

@@ -18,6 +18,7 @@ from tests.live import LiveServer, encore
 pytestmark = pytest.mark.e2e
 CELL = "mw.pick-place.stock.k1"
 FAILING = "def run(api):\n    api.capture('corner')\n    raise RuntimeError('no puck found')\n"
+EXAMPLE = (EXAMPLES / "metaworld_pick_place.py").read_text()
 ANALYSIS = ("import json\npack = json.load(open('pack_0/pack.json'))\n"
             "print('keyframes', [k['t'] for k in pack['keyframes']])\n")
 
@@ -85,7 +86,7 @@ def test_what_the_agent_was_told(developed, fake):
                for h in fake.headers)
     first = calls[0]
     assert {t["name"] for t in first["tools"]} == {"read_brief", "list_pack_files", "read_pack_file", "run_analysis",
-                                                   "submit_program", "run_development", "freeze"}
+                                                   "submit_program", "run_development", "read_frame", "freeze"}
     brief = first["messages"][0]["content"]
     assert f"# Cell {CELL}" in brief and "pack 0: full" in brief and "verify its own outcome" in brief
     results = [last_result(r) for r in calls[1:]]
@@ -98,6 +99,7 @@ def test_what_the_agent_was_told(developed, fake):
     fixed_run = json.loads(results[6])
     assert len(fixed_run["episodes"]) == 2
     assert all("success" not in json.dumps(e) for e in fixed_run["episodes"])  # uninterpreted
+    assert "budget" in brief and "You are not told whether a development episode succeeded" in brief
 
 
 def test_the_transcript_and_the_cost_are_stored(developed, server):
@@ -139,15 +141,24 @@ def test_the_mcp_server_serves_the_same_tools_scoped_to_the_cell(server):
             analysis = await client.call_tool("run_analysis", {"code": "import os\nprint(sorted(os.listdir('.')))"})
             image = await client.call_tool("read_pack_file", {"pack": 0, "path": "keyframes/t0000_corner.png"})
             escape = await client.call_tool("run_analysis", {"code": "print(open('/etc/passwd').read())"})
-            return tools, brief, files, analysis, image, escape
+            submitted = await client.call_tool("submit_program", {"source": EXAMPLE})
+            version = json.loads(submitted.content[0].text)["version"]
+            developed = await client.call_tool("run_development", {"version": version, "seeds": "51"})
+            run = json.loads(developed.content[0].text)
+            capture = next(t for t in run["episodes"][0]["trace"] if t["call"] == "capture")
+            frame = await client.call_tool("read_frame", {"run": run["run"], "seed": 51, "frame": capture["frame"]})
+            return tools, brief, files, analysis, image, escape, developed, frame
 
-    tools, brief, files, analysis, image, escape = asyncio.run(session())
-    assert len(tools.tools) == 7
+    tools, brief, files, analysis, image, escape, developed, frame = asyncio.run(session())
+    assert len(tools.tools) == 8
+    assert "success" not in developed.content[0].text  # the example succeeds; the agent is not told
+    assert frame.content[0].type == "image" and frame.content[0].mime_type == "image/jpeg"
     assert "# Cell mw.pick-place.stock.k3" in brief.content[0].text
     assert "pack 2" in files.content[0].text
     assert "['pack_0', 'pack_1', 'pack_2']" in analysis.content[0].text
     assert image.content[0].type == "image" and image.content[0].mime_type == "image/png"
-    assert "PermissionError" in escape.content[0].text and "root:" not in escape.content[0].text
+    assert ("PermissionError" in escape.content[0].text or "FileNotFoundError" in escape.content[0].text)
+    assert "root:" not in escape.content[0].text
 
 
 def test_the_mcp_server_over_stdio_and_a_key_of_another_cell(server):
@@ -164,7 +175,7 @@ def test_the_mcp_server_over_stdio_and_a_key_of_another_cell(server):
             return tools, denied
 
     tools, denied = asyncio.run(session())
-    assert len(tools.tools) == 7
+    assert len(tools.tools) == 8
     assert "this key has mw.drawer-open.stock.k0" in denied.content[0].text
 
 

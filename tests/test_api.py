@@ -189,6 +189,6 @@ def test_seeds_outside_the_band_are_422_and_store_nothing(client, keys, sessions
 
 def test_openapi_documents_the_api(client):
     paths = client.get("/openapi.json").json()["paths"]
-    for path in ("/api/v1/cells/{cell_id}/versions", "/api/v1/versions/{version_id}/runs", "/api/v1/runs/{run_id}"):
+    for path in ("/api/v1/cells/{cell_id}/versions", "/api/v1/versions/{version}/runs", "/api/v1/runs/{run_id}"):
         assert path in paths
     assert client.get("/docs").status_code == 200

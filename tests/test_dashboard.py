@@ -103,7 +103,8 @@ def ids_for(world, run_id: int, seed: int, axis: str = "stock") -> dict:
 # --- every page x every kind of caller ---------------------------------------------------------------
 ADMIN_ONLY = {"/workers", "/jail"}
 PUBLIC = {"/signin", "/static/{name}"}
-TASK_WIDE = {"/", "/suites", "/cells", "/runs", "/agent-sessions", "/leaderboard", "/tasks/{task_id}"}  # scoped
+TASK_WIDE = {"/", "/suites", "/cells", "/runs", "/agent-sessions", "/leaderboard"}  # scoped
+ADMIN_MEDIA = {"/runs/{run_id}/episodes/{seed}/video.webm"}  # scene cameras: admins only
 
 
 def expected(route: str, role: str) -> int:
@@ -117,6 +118,8 @@ def expected(route: str, role: str) -> int:
         return 200 if role == "admin" else 403
     if route in TASK_WIDE:
         return 200
+    if route in ADMIN_MEDIA:
+        return 200 if role == "admin" else 404
     if route == "/cells/{cell_id}/packs/{sha256}":
         return 404  # the agent's cell (K=0) has no packs; packs are tested below
     return 404 if role == "other" else 200
@@ -149,16 +152,23 @@ def test_every_page_for_admin_agent_other_agent_and_anonymous(client, keys, worl
 
 
 def test_pages_show_the_development_run_its_episode_video_frames_and_diff(client, keys, world):
-    agent = cookie(keys["agent"])
+    agent, admin = cookie(keys["agent"]), cookie(keys["admin"])
     run = client.get(f"/runs/{world['dev']}", headers=agent).text
-    assert 'data-seed="51"' in run and "success" in run and "failure" in run and "2/2" in run
+    assert 'data-seed="51"' in run and "2/2" in run and "finished" in run
+    success, failure = '<span class="badge good">success</span>', '<span class="badge bad">failure</span>'
+    assert success not in run and failure not in run and "successes" not in run  # development success: hidden
+    shown = client.get(f"/runs/{world['dev']}", headers=admin).text
+    assert success in shown and failure in shown
     episode = client.get(f"/runs/{world['dev']}/episodes/51", headers=agent).text
-    assert f'src="/runs/{world["dev"]}/episodes/51/video.webm"' in episode
+    assert "video.webm" not in episode and "Environment" not in episode  # scene camera, internals: admins only
+    assert f'src="/runs/{world["dev"]}/episodes/51/video.webm"' in client.get(
+        f"/runs/{world['dev']}/episodes/51", headers=admin).text
     assert f'/runs/{world["dev"]}/episodes/51/frames/{world["frame"]}.jpg' in episode
     assert "timeline" in episode and 'id="call-1"' in episode
     assert "development-output-line &lt;script&gt;" in episode and "<script>alert" not in episode  # escaped
     assert "Budget use" in episode and "capture" in episode
-    clip = client.get(f"/runs/{world['dev']}/episodes/51/video.webm", headers=agent)
+    assert client.get(f"/runs/{world['dev']}/episodes/51/video.webm", headers=agent).status_code == 404
+    clip = client.get(f"/runs/{world['dev']}/episodes/51/video.webm", headers=admin)
     assert clip.status_code == 200 and clip.headers["content-type"] == "video/webm"
     assert clip.content[:4] == b"\x1a\x45\xdf\xa3"  # EBML: a WebM file
     frame = client.get(f"/runs/{world['dev']}/episodes/51/frames/{world['frame']}.jpg", headers=agent)
@@ -196,7 +206,8 @@ def test_a_sealed_run_mid_band_shows_only_the_count_on_every_page(client, keys, 
     assert "50/50" in run and 'data-seed="2"' in run and "25</span> successes" in run
     episode = client.get(f"/runs/{world['sealed']}/episodes/2", headers=cookie(keys["agent"]))
     assert episode.status_code == 200 and MARKER in episode.text
-    assert client.get(f"/runs/{world['sealed']}/episodes/2/video.webm", headers=cookie(keys["agent"])).status_code == 200
+    assert client.get(f"/runs/{world['sealed']}/episodes/2/video.webm", headers=admin).status_code == 200
+    assert client.get(f"/runs/{world['sealed']}/episodes/2/video.webm", headers=cookie(keys["agent"])).status_code == 404
     board = client.get("/leaderboard", headers=admin).text
     assert "50.0%" in board and "<svg" in board and "25/50" in board
 
@@ -360,7 +371,7 @@ def test_the_worker_records_a_playable_video_and_the_captured_frames(tmp_path, e
         res = runner.run(episode_spec(example_source, seed=51))
     finally:
         runner.close()
-    assert res.exit_reason == "success" and res.video and res.timing["video"] > 0
+    assert res.success and res.exit_reason == "returned" and res.video and res.timing["video"] > 0
     path = store.path(video.VIDEOS, res.video, video.VIDEO_SUFFIX)
     capture = cv2.VideoCapture(str(path))
     frames = []

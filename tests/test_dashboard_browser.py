@@ -136,7 +136,8 @@ def test_the_dashboard_in_a_browser(live, tmp_path, pick_place_demos):
             page.wait_for_selector('tr[data-seed="52"] [data-field="media"] a')
             assert page.evaluate("window.encore.loadedAt") == loaded  # live, not reloaded
             assert page.evaluate("window.encore.events") >= 2
-            assert page.locator('tr[data-seed="51"] [data-field="outcome"] .badge').inner_text() in ("success", "failure")
+            # the agent is not told whether a development episode succeeded
+            assert page.locator('tr[data-seed="51"] [data-field="outcome"] .badge').inner_text() == "finished"
             shots(page, "run-finished-live")
             phase("development run")
 

@@ -4,6 +4,7 @@ import json
 import os
 import uuid
 
+import httpx
 import pytest
 
 from tests.conftest import EXAMPLES, PG_SKIP, PICK_PLACE_CELL, create_postgres_schema, drop_postgres_schema
@@ -30,29 +31,44 @@ def server(request, tmp_path_factory):
     assert status == 0, live.log()
 
 
-def test_an_agent_submits_the_example_and_sees_metaworld_judge_it(server):
+def test_an_agent_submits_the_example_and_sees_metaworld_judge_it(server, tmp_path):
+    """The README's walkthrough, on a server that already holds other versions: the agent names its
+    version as submit printed it, and sees what happened but not whether it succeeded; an admin does."""
+    other = tmp_path / "other.py"
+    other.write_text("def run(api):\n    api.eef()\n")
+    encore("submit", str(other), "--cell", PICK_PLACE_CELL, env=server)  # version 1 of the cell: not the agent's
     agent_key = encore("keys", "create", "--role", "agent", "--cell", PICK_PLACE_CELL, env=server).stdout.strip()
     agent = {**server, "ENCORE_KEY": agent_key}
 
     cells = json.loads(encore("cells", "--json", env=agent).stdout)
     assert [c["id"] for c in cells] == [PICK_PLACE_CELL]
 
-    version = json.loads(encore("submit", str(EXAMPLES / "metaworld_pick_place.py"), "--cell", PICK_PLACE_CELL,
-                                "--json", env=agent).stdout)
-    waited = encore("dev-run", str(version["id"]), "--seeds", "51-53", "--wait", "--json", env=agent)
+    ref = encore("submit", str(EXAMPLES / "metaworld_pick_place.py"), "--cell", PICK_PLACE_CELL, env=agent).stdout.strip()
+    assert ref == f"{PICK_PLACE_CELL}@2"
+    waited = encore("dev-run", ref, "--seeds", "51-53", "--wait", "--json", env=agent)
     run = json.loads(waited.stdout)
-    assert "3/3 episodes" in waited.stderr  # the progress bar
+    assert "3/3 episodes" in waited.stderr and "successes" not in waited.stderr  # the progress bar
     assert run["state"] == "done" and [e["seed"] for e in run["episodes"]] == [51, 52, 53]
-    assert run["successes"] >= 1
+    assert run["successes"] is None and '"success": true' not in waited.stdout
     for e in run["episodes"]:
-        assert e["state"] == "done" and e["calls"]["by_family"]["motion"] > 0
-        assert e["exit_reason"] in ("success", "returned", "horizon")
+        assert e["state"] == "done" and e["calls"]["by_family"]["motion"] > 0 and e["success"] is None
+        assert e["exit_reason"] in ("returned", "horizon")
+    printed = encore("dev-run", ref, "--seeds", "51", "--wait", env=agent).stdout
+    assert "success" not in printed.lower() and "EXIT_REASON" in printed
 
     detail = json.loads(encore("show", "episode", str(run["id"]), "51", "--json", env=agent).stdout)
-    assert detail["trace"][0]["call"] == "capture" and detail["environment"]["versions"]["metaworld"] == "3.1.1"
+    assert detail["trace"][0]["call"] == "capture" and detail["environment"] is None and detail["success"] is None
+    frame = detail["trace"][0]["frame"]
+    fetched = httpx.get(f"{server['ENCORE_URL']}/api/v1/runs/{run['id']}/episodes/51/frames/{frame}", timeout=30,
+                        headers={"Authorization": f"Bearer {agent_key}"})
+    assert fetched.status_code == 200 and fetched.content[:2] == b"\xff\xd8"
+    left = json.loads(encore("development", PICK_PLACE_CELL, "--json", env=agent).stdout)
+    assert left["episodes"]["used"] == 4 and left["versions"]["used"] == 2
 
     shown = json.loads(encore("show", "run", str(run["id"]), "--json", env=server).stdout)
-    assert shown["successes"] == run["successes"]
+    assert shown["successes"] >= 1 and shown["episodes"][0]["success"] is not None
+    assert json.loads(encore("show", "episode", str(run["id"]), "51", "--json", env=server).stdout)[
+        "environment"]["versions"]["metaworld"] == "3.1.1"
 
 
 def test_an_escape_attempt_through_the_api_is_contained_and_reported(server, tmp_path):

@@ -1,5 +1,6 @@
-"""Pieces several pages share: a run's progress as the API reports it (so sealed runs show only how
-many episodes finished), run tables, version numbers."""
+"""Pieces several pages share: a run's progress as the API reports it (server/runs/visibility.py: sealed
+runs show only how many episodes finished, development success only to whom it may be shown), run
+tables, version numbers."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from server.errors import NotFound
 from server.programs import service as programs
 from server.runs.models import Run
 from server.runs.schemas import RunOut
+from server.runs.visibility import released, visible_run
 from web.html import Safe, badge, bar, esc, link, table, when
 
 STATE_KINDS = {"done": "good", "running": "running", "queued": "idle"}
@@ -38,10 +40,6 @@ def live_events(runs: list[Run]) -> list[str]:
     return [f"/events/runs/{r.id}" for r in runs if r.finished_at is None][:MAX_STREAMS]
 
 
-def released(run: Run) -> bool:
-    return run.kind != "sealed" or run.finished_at is not None
-
-
 def progress(out: RunOut, *, live: bool = True) -> Safe:
     """State, finished/total and a meter, each a field the page's script updates from the run's events."""
     fraction = out.finished / out.total if out.total else 0.0
@@ -67,7 +65,7 @@ def run_attrs(run: Run, *, reload_when_done: bool = False) -> str:
 def runs_table(runs: list[Run], numbers: VersionNumbers, *, show_cell: bool = True) -> Safe:
     rows, attrs = [], []
     for run in runs:
-        out = RunOut.of(run)
+        out = visible_run(numbers.principal, run)
         number = numbers(run.version_id)
         row = [link(f"/runs/{run.id}", f"run {run.id}"),
                badge("sealed", "sealed") if run.kind == "sealed" else badge("dev", "dev")]

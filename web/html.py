@@ -52,6 +52,8 @@ def outcome_badge(success: bool | None, state: str) -> Safe:
         return badge("infrastructure", "bad")
     if state != "done":
         return badge(state, "running" if state == "leased" else "idle")
+    if success is None:  # finished, but whether it succeeded is not this caller's to see
+        return badge("finished", "")
     return badge("success", "good") if success else badge("failure", "bad")
 
 

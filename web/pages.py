@@ -21,9 +21,11 @@ from server.catalog import brief, service as catalog
 from server.errors import Forbidden, NotFound
 from server.leaderboard import service as leaderboard
 from server.packs import service as packs
+from server.params import MAX_INT, RowId
 from server.programs import service as programs
 from server.runs import service as runs
-from server.runs.schemas import RunOut
+from server.runs.visibility import shows_dev_success, visible_run
+from server.catalog import development
 from server.runs import monitoring
 from server.agents import service as agent_sessions
 from web import admin_pages, agent_pages, charts, run_pages, startframes
@@ -110,7 +112,7 @@ def overview(request: Request):
         recent = runs.list_runs(session, principal, None, 12)
         numbers = VersionNumbers(session, principal)
         active = [r for r in recent if r.finished_at is None]
-        cards = [("cells", len(cells), "/cells"), ("tasks", len(catalog.list_tasks(session)), "/suites"),
+        cards = [("cells", len(cells), "/cells"), ("tasks", len(catalog.list_tasks(session, principal)), "/suites"),
                  ("runs in progress", len(active), "/runs")]
         if principal.is_admin:
             counts = monitoring.queue_counts(session)
@@ -138,7 +140,7 @@ def _start_frame_img(task_id: str, axis: str, size: int = 160) -> Safe:
 @page
 def suites_page(request: Request):
     with signed_in(request) as (session, principal):
-        tasks = catalog.list_tasks(session)
+        tasks = catalog.list_tasks(session, principal)
         cells = catalog.list_cells(session, principal)
         by_suite = defaultdict(list)
         for task in tasks:
@@ -162,11 +164,11 @@ def suites_page(request: Request):
 @page
 def task_page(task_id: str, request: Request):
     with signed_in(request) as (session, principal):
-        task = catalog.get_task(session, task_id)
+        task = catalog.get_task(session, task_id, principal)
         cells = [c for c in catalog.list_cells(session, principal) if c.task_id == task.id]
         axes = startframes.axes(task, cells)
-        facts = definition([("suite", task.suite.name), ("backend", task.suite.backend),
-                            ("environment", task.env_name), ("intent", task.intent),
+        internals = [("backend", task.suite.backend), ("environment", task.env_name)] if principal.is_admin else []
+        facts = definition([("suite", task.suite.name), *internals, ("intent", task.intent),
                             ("horizon", f"{task.horizon} control steps"), ("cameras", ", ".join(task.cameras))])
         body = Safe(f'<div class="card">{facts}</div>')
         if axes:
@@ -176,7 +178,7 @@ def task_page(task_id: str, request: Request):
                 figures.append(Safe(f'<div class="axis">{_start_frame_img(task.id, axis, 256)}'
                                     f'<p>{esc(" / ".join(intents))}</p><p class="note">seed {spec.seed}'
                                     f'{esc(", layout " + spec.scene["layout"]) if spec.scene.get("layout") else ""}'
-                                    f'{esc(", rewarded " + spec.env_name) if spec.env_name != task.env_name else ""}'
+                                    f'{esc(", rewarded " + spec.env_name) if spec.env_name != task.env_name and principal.is_admin else ""}'
                                     f'</p></div>'))
             body += section("Start frame per axis", Safe('<div class="axes">' + "".join(figures) + "</div>"))
         body += section("Cells", _cells_table(session, principal, cells))
@@ -189,7 +191,7 @@ def task_page(task_id: str, request: Request):
 @page
 def start_frame(task_id: str, axis: str, request: Request):
     with signed_in(request) as (session, principal):
-        task = catalog.get_task(session, task_id)
+        task = catalog.get_task(session, task_id, principal)
         specs = startframes.axes(task, catalog.list_cells(session, principal))
         if axis not in specs:
             raise NotFound(f"task {task_id!r} has no axis {axis!r}")
@@ -238,13 +240,14 @@ def cell_page(cell_id: str, request: Request):
         if principal.is_admin:
             facts.append(("sealed seeds", f"{cell.sealed_seed_lo}-{cell.sealed_seed_hi}"))
         facts += [("budgets", ", ".join(f"{k} {v}" for k, v in sorted((cell.budgets or {}).items()))),
+                  ("development left", _development_text(development.development(session, cell))),
                   ("frozen", Safe(f"{link(f'/versions/{frozen.id}', f'v{frozen.number}')} at {when(cell.frozen_at)}")
                    if frozen else "not yet")]
         body = Safe(f'<div class="card">{definition(facts)}</div>')
         body += section("Sealed evaluation", _sealed_band(cell, sealed, frozen, principal), anchor="sealed")
         body += section("Development", _dev_form(cell, versions), anchor="develop") if cell.frozen_version_id is None \
             else Safe("")
-        body += section("Versions", _versions_table(cell, versions, cell_runs), anchor="versions")
+        body += section("Versions", _versions_table(cell, versions, cell_runs, principal), anchor="versions")
         dev_runs = [r for r in cell_runs if r.kind == "dev"]
         body += section("Development runs", runs_table(dev_runs, numbers, show_cell=False), anchor="runs")
         pack_rows = [[position, link(f"/cells/{cell.id}/packs/{p.sha256}", short(p.sha256, 16)), p.variant,
@@ -275,7 +278,7 @@ def cell_page(cell_id: str, request: Request):
 
 def _sealed_band(cell, sealed, frozen, principal) -> Safe:
     if sealed is not None:
-        out = RunOut.of(sealed)
+        out = visible_run(principal, sealed)
         note = "" if sealed.finished_at else (
             '<p class="sealed-note">Until the whole band has finished only the number of finished episodes is '
             'shown; then every outcome is released at once.</p>')
@@ -306,13 +309,20 @@ def _dev_form(cell, versions, chosen=None) -> Safe:
         f'<p class="note">Seeds of the development band {cell.dev_seed_lo}-{cell.dev_seed_hi}, like 51-55,60.</p>')
 
 
-def _versions_table(cell, versions, cell_runs) -> Safe:
+def _development_text(d: development.Development) -> str:
+    return (f"{d.episodes.left} of {d.episodes.budget} episodes, {d.versions.left} of {d.versions.budget} versions; "
+            f"{d.queued} waiting (at most {d.queue_cap}); success feedback {'on' if d.feedback else 'off'}")
+
+
+def _versions_table(cell, versions, cell_runs, principal) -> Safe:
+    """Versions with their development successes, where this caller may see them, else their episodes."""
+    shown = shows_dev_success(principal, cell)
     tallies: dict[int, list[int]] = defaultdict(lambda: [0, 0])
     for run in cell_runs:
         if run.kind == "dev":
             for e in run.episodes:
                 if e.state == "done":
-                    tallies[run.version_id][0] += bool(e.success)
+                    tallies[run.version_id][0] += bool(e.success) if shown else 0
                     tallies[run.version_id][1] += 1
     rows = []
     for v in reversed(versions):
@@ -323,15 +333,18 @@ def _versions_table(cell, versions, cell_runs) -> Safe:
                           confirm=f"Freeze v{v.number}? The cell then takes no new versions or development runs.")
         elif v.id == cell.frozen_version_id:
             action = badge("frozen", "sealed")
-        rows.append([link(f"/versions/{v.id}", f"v{v.number}"), Safe(f"<code>{esc(short(v.sha256, 16))}</code>"),
+        episodes = (f"{ok}/{n}" if shown else str(n)) if n else "-"
+        rows.append([link(f"/versions/{v.id}", f"v{v.number}"), Safe(f"<code>{esc(cell.id)}@{v.number}</code>"),
+                     Safe(f"<code>{esc(short(v.sha256, 16))}</code>"),
                      f"{v.size} B", badge("passed", "good") if v.check.get("ok") else badge("refused", "bad"),
-                     f"{ok}/{n}" if n else "-", when(v.created_at), action])
-    return table(["version", "sha256", "size", "static check", "dev successes", "submitted", ""], rows)
+                     episodes, when(v.created_at), action])
+    return table(["version", "name", "sha256", "size", "static check", "dev successes" if shown else "dev episodes",
+                  "submitted", ""], rows)
 
 
 @router.post("/cells/{cell_id}/runs")
 @page
-def start_dev_run(cell_id: str, request: Request, version: Annotated[int, Form()],
+def start_dev_run(cell_id: str, request: Request, version: Annotated[int, Form(ge=1, le=MAX_INT)],
                   seeds: Annotated[str, Form()] = ""):
     with acting(request) as (session, principal):
         cell = catalog.get_cell(session, principal, cell_id)
@@ -345,7 +358,7 @@ def start_dev_run(cell_id: str, request: Request, version: Annotated[int, Form()
 
 @router.post("/versions/{version_id}/freeze")
 @page
-def freeze_version(version_id: int, request: Request):
+def freeze_version(version_id: RowId, request: Request):
     with acting(request) as (session, principal):
         version = programs.freeze(session, principal, version_id)
         cell_id = version.cell_id
@@ -366,7 +379,7 @@ def seal_cell(cell_id: str, request: Request):
 # --- program versions ----------------------------------------------------------------------------
 @router.get("/versions/{version_id}")
 @page
-def version_page(version_id: int, request: Request):
+def version_page(version_id: RowId, request: Request):
     with signed_in(request) as (session, principal):
         version = programs.get_version(session, principal, version_id)
         cell = catalog.get_cell(session, principal, version.cell_id)
@@ -375,6 +388,7 @@ def version_page(version_id: int, request: Request):
         check = version.check or {}
         facts = definition([
             ("cell", link(f"/cells/{cell.id}", cell.id)), ("number", f"v{version.number} of {len(siblings)}"),
+            ("name", Safe(f"<code>{esc(cell.id)}@{version.number}</code> (id {version.id})")),
             ("sha256", Safe(f"<code>{esc(version.sha256)}</code>")), ("size", f"{version.size} bytes"),
             ("submitted", when(version.created_at)),
             ("static check", badge("passed", "good") if check.get("ok") else badge("refused", "bad")),
@@ -584,7 +598,8 @@ def leaderboard_page(request: Request):
         body += section("Development cost", table(
             ["arm", "cells", "median versions", "median dev episodes", "cells with a dev success",
              "median first success version", "median agent hours", "median output tokens"],
-            [[d["arm"], d["cells"], d["median_versions"], d["median_dev_episodes"], d["cells_with_a_dev_success"],
+            [[d["arm"], d["cells"], d["median_versions"], d["median_dev_episodes"],
+              d["cells_with_a_dev_success"] if d["cells_with_a_dev_success"] is not None else "-",
               d["median_first_success_version"] if d["median_first_success_version"] is not None else "-",
               d["median_agent_hours"] if d["median_agent_hours"] is not None else "-",
               d["median_output_tokens"] if d["median_output_tokens"] is not None else "-"]

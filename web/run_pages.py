@@ -1,8 +1,9 @@
 """Runs, episodes, their media and their live progress (server-sent events).
 
-Sealing follows the API exactly: a run's view is `RunOut.of(run)`, which for a sealed run that has not
-finished holds only how many episodes finished; its episodes, their pages, videos and frames are 404
-until the whole band is done."""
+Every view follows the API exactly (server/runs/visibility.py): a run's is `visible_run`, which for a
+sealed run that has not finished holds only how many episodes finished (its episodes, their pages and
+frames are 404 until the whole band is done); an episode's is `visible_episode`, which shows development
+success, scene-camera videos and server internals only to whom they may be shown."""
 
 from __future__ import annotations
 
@@ -18,12 +19,14 @@ from sandbox.api_spec import CALLS
 from server.blobs import BlobStore
 from server.catalog import service as catalog
 from server.errors import DomainError, NotFound
+from server.params import RowId, Seed
 from server.runs import service as runs
 from server.runs.models import EpisodeState, Run
-from server.runs.schemas import RunOut
+from server.runs.schemas import EpisodeDetail
+from server.runs.visibility import released, visible_episode, visible_frame, visible_run
 from web import charts
 from web.access import SignInRequired, page, principal_of, signed_in
-from web.common import VersionNumbers, live_events, progress, released, run_attrs, runs_table, seeds_text
+from web.common import VersionNumbers, live_events, progress, run_attrs, runs_table, seeds_text
 from web.html import Safe, badge, bar, definition, esc, link, number, outcome_badge, page as html_page, section, table, when
 from worker.video import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS
 
@@ -41,7 +44,8 @@ def _blobs(request: Request) -> BlobStore:
 
 
 def _visible_episode(session, principal, run_id: int, seed: int):
-    """The episode, as GET /runs/{id}/episodes/{seed} would give it (404 while its band is sealed)."""
+    """The episode row, where GET /runs/{id}/episodes/{seed} would give it (404 while its band is sealed);
+    what of it is shown is `visible_episode`'s."""
     episode = runs.get_episode(session, principal, run_id, seed)
     if not released(episode.run):
         raise NotFound(f"run {run_id} is sealed until its band completes")
@@ -61,10 +65,10 @@ def runs_page(request: Request):
 
 @router.get("/runs/{run_id}")
 @page
-def run_page(run_id: int, request: Request):
+def run_page(run_id: RowId, request: Request):
     with signed_in(request) as (session, principal):
         run = runs.get_run(session, principal, run_id)
-        out = RunOut.of(run)
+        out = visible_run(principal, run)
         version_number = VersionNumbers(session, principal)(run.version_id)
         facts = definition([
             ("kind", badge("sealed", "sealed") if run.kind == "sealed" else badge("development", "dev")),
@@ -77,9 +81,10 @@ def run_page(run_id: int, request: Request):
         head = Safe(f'<div class="card" {run_attrs(run, reload_when_done=not released(run))}>{facts}'
                     f'<p>{progress(out)}</p></div>')
         if released(run):
-            body = head + section("Episodes", episodes_table(run))
+            views = [visible_episode(principal, run, e) for e in run.episodes]
+            body = head + section("Episodes", episodes_table(run, views))
             if run.kind == "dev" or run.finished_at is not None:
-                body += _outcome_summary(run)
+                body += _outcome_summary(views)
         else:
             body = head + section("Episodes", Safe(
                 '<p class="sealed-note">This is a sealed evaluation. Until every episode of the band has finished, '
@@ -90,9 +95,9 @@ def run_page(run_id: int, request: Request):
                          events=live_events([run]))
 
 
-def episodes_table(run: Run) -> Safe:
+def episodes_table(run: Run, views: list[EpisodeDetail]) -> Safe:
     rows, attrs = [], []
-    for e in run.episodes:
+    for e in views:
         finished = e.state in EpisodeState.FINISHED
         rows.append([
             link(f"/runs/{run.id}/episodes/{e.seed}", f"seed {e.seed}"),
@@ -105,14 +110,14 @@ def episodes_table(run: Run) -> Safe:
             Safe(f'<span data-field="media">{_media_link(run, e) if finished else ""}</span>'),
         ])
         attrs.append(f'data-run="{run.id}" data-seed="{e.seed}"')
-    return table(["episode", "outcome", "exit reason", "steps", "sim s", "wall s", "calls", "video"], rows,
+    return table(["episode", "outcome", "exit reason", "steps", "sim s", "wall s", "calls", ""], rows,
                  cls="episodes", row_attrs=attrs, attrs=f'data-episodes="{run.id}"')
 
 
 def _media_link(run: Run, e) -> Safe:
-    if e.video:
-        return Safe(f'<a href="/runs/{run.id}/episodes/{e.seed}#video">&#9654; video</a>')
-    return Safe("")
+    """The episode's page: its video (admins), its frames and trace."""
+    label = "&#9654; video" if e.video else "&#9654; episode"
+    return Safe(f'<a href="/runs/{run.id}/episodes/{e.seed}#video">{label}</a>')
 
 
 def _calls_text(calls: dict | None) -> str:
@@ -120,14 +125,14 @@ def _calls_text(calls: dict | None) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(families.items()))
 
 
-def _outcome_summary(run: Run) -> Safe:
+def _outcome_summary(views: list[EpisodeDetail]) -> Safe:
     reasons: dict[str, int] = {}
-    for e in run.episodes:
+    for e in views:
         if e.exit_reason:
             reasons[e.exit_reason] = reasons.get(e.exit_reason, 0) + 1
     if not reasons:
         return Safe("")
-    total = len(run.episodes)
+    total = len(views)
     rows = [[reason, count, bar(count / total, f"{count} of {total}", "good" if reason == "success" else "")]
             for reason, count in sorted(reasons.items(), key=lambda kv: -kv[1])]
     return section("Exit reasons", table(["exit reason", "episodes", ""], rows, cls="compact"))
@@ -135,10 +140,11 @@ def _outcome_summary(run: Run) -> Safe:
 
 @router.get("/runs/{run_id}/episodes/{seed}")
 @page
-def episode_page(run_id: int, seed: int, request: Request):
+def episode_page(run_id: RowId, seed: Seed, request: Request):
     with signed_in(request) as (session, principal):
-        e = _visible_episode(session, principal, run_id, seed)
-        run = e.run
+        row = _visible_episode(session, principal, run_id, seed)
+        run = row.run
+        e = visible_episode(principal, run, row)
         cell = catalog.get_cell(session, principal, run.cell_id)
         version_number = VersionNumbers(session, principal)(run.version_id)
         finished = e.state in EpisodeState.FINISHED
@@ -164,9 +170,9 @@ def episode_page(run_id: int, seed: int, request: Request):
                          f'width="320" height="320" src="/runs/{run.id}/episodes/{e.seed}/video.webm"></video>'
                          f'<figcaption>scene camera, {esc(_scene_camera(cell.task.suite.backend))}, '
                          f'plays at the episode\'s own pace</figcaption></figure>')
-        elif finished:
+        elif finished and principal.is_admin:
             media = Safe('<p class="muted">No video was recorded for this episode.</p>')
-        body += section("Video", media, anchor="video") if finished else Safe("")
+        body += section("Video", media, anchor="video") if finished and principal.is_admin else Safe("")
         trace = e.trace or []
         if finished:
             body += section("Call trace", charts.timeline(trace, FAMILIES, e.steps or 0), anchor="trace",
@@ -180,12 +186,17 @@ def episode_page(run_id: int, seed: int, request: Request):
             if e.error:
                 body += section("Error", Safe(f'<pre class="output error">{esc(e.error)}</pre>'))
             body += section("Trace", _trace_table(run, e, trace), anchor="calls")
-            body += _environment(e)
-        if e.infra_errors:
+            if e.environment is not None:
+                body += _environment(e)
+        if e.infrastructure:
             body += section("Infrastructure failures", table(
                 ["attempt", "at", "error"],
                 [[x.get("attempt"), x.get("at"), Safe(f"<pre class='small'>{esc(x.get('error'))}</pre>")]
-                 for x in e.infra_errors]))
+                 for x in e.infrastructure]))
+        elif e.infra_errors:
+            body += section("Infrastructure failures", Safe(
+                f'<p class="muted">The worker failed {e.infra_errors} time(s) on this episode (not the program); '
+                'it was retried.</p>'))
         return html_page(f"Episode: seed {e.seed} of run {run.id}", body, principal, active="/runs",
                      crumbs=[("/cells", "cells"), (f"/cells/{cell.id}", cell.id), (f"/runs/{run.id}", f"run {run.id}"),
                              ("", f"seed {e.seed}")],
@@ -197,9 +208,12 @@ def number_text(v) -> str:
 
 
 def _scene_camera(backend: str) -> str:
-    from worker.video import SCENE_CAMERAS
+    from worker.backends import descriptor
 
-    return SCENE_CAMERAS.get(backend, "?")
+    try:
+        return descriptor(backend).scene_camera
+    except (KeyError, ValueError):
+        return "?"
 
 
 def _frames(run: Run, e, trace: list[dict]) -> Safe:
@@ -293,9 +307,11 @@ def _environment(e) -> Safe:
 # --- media -----------------------------------------------------------------------------------------
 @router.get("/runs/{run_id}/episodes/{seed}/video.webm")
 @page
-def episode_video(run_id: int, seed: int, request: Request):
+def episode_video(run_id: RowId, seed: Seed, request: Request):
     with signed_in(request) as (session, principal):
         e = _visible_episode(session, principal, run_id, seed)
+        if not principal.is_admin:  # a scene camera sees what the program did not: for admins only
+            raise NotFound(f"episode {seed} of run {run_id} has no video")
         path = _blobs(request).path(VIDEOS, e.video or "", VIDEO_SUFFIX)
         if not e.video or not path.exists():
             raise NotFound(f"episode {seed} of run {run_id} has no video")
@@ -304,11 +320,11 @@ def episode_video(run_id: int, seed: int, request: Request):
 
 @router.get("/runs/{run_id}/episodes/{seed}/frames/{name}")
 @page
-def episode_frame(run_id: int, seed: int, name: str, request: Request):
+def episode_frame(run_id: RowId, seed: Seed, name: str, request: Request):
     with signed_in(request) as (session, principal):
         e = _visible_episode(session, principal, run_id, seed)
         sha = name.removesuffix(FRAME_SUFFIX)
-        if not any(entry.get("frame") == sha for entry in e.trace or []):
+        if not visible_frame(principal, e.run, e, sha):
             raise NotFound(f"episode {seed} of run {run_id} has no frame {sha[:16]}")
         path = _blobs(request).path(FRAMES, sha, FRAME_SUFFIX)
         if not path.exists():
@@ -323,7 +339,8 @@ def _snapshot(request: Request, run_ids: list[int]) -> list[dict]:
         principal = principal_of(request, session)
         if principal is None:
             raise SignInRequired()
-        return [RunOut.of(runs.get_run(session, principal, run_id)).model_dump(mode="json") for run_id in run_ids]
+        return [visible_run(principal, runs.get_run(session, principal, run_id)).model_dump(mode="json")
+                for run_id in run_ids]
 
 
 def _cell_runs(request: Request, cell_id: str) -> list[int]:
@@ -388,7 +405,7 @@ def _stream(request: Request, find_runs):
 
 
 @router.get("/events/runs/{run_id}")
-def run_events(run_id: int, request: Request):
+def run_events(run_id: RowId, request: Request):
     """A run's progress as server-sent events (`run` events holding what GET /api/v1/runs/{id} holds)."""
     return _stream(request, lambda: [run_id])
 

@@ -18,10 +18,11 @@ SYSTEM = """\
 You are a robotics engineer developing a policy program for one cell of an evaluation. You work only
 through the tools you are given. Read the brief first. Study the demonstrations' packs with analysis
 code you write (run_analysis), write a program against the API in the brief, submit it, run it on
-development seeds, read what happened, and improve it. You are never told whether an episode
-succeeded: your program must check its own outcome from what it senses, and you must judge from the
-traces, the printed output and what your program logs. When you are confident in a version, freeze it:
-that one version is evaluated on seeds you never see."""
+development seeds (within the cell's budget, which the brief states), read what happened, and improve
+it. Unless the brief says development feedback is on, you are not told whether an episode succeeded:
+your program must check its own outcome from what it senses, and you must judge from the traces, the
+frames it captured, the printed output and what your program logs. When you are confident in a version,
+freeze it: that one version is evaluated on seeds you never see."""
 
 DEFAULT_LIMITS = {"max_turns": 250, "max_output_tokens": 200_000, "max_wall_seconds": 4 * 3600,
                   "max_versions": 20, "max_dev_episodes": 150, "max_tokens_per_turn": 8192}

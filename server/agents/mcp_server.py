@@ -96,16 +96,22 @@ def build(url: str, key: str | None = None, cell: str | None = None, http: bool 
     async def run_analysis(code: str) -> list:
         return await call("run_analysis", code=code)
 
-    @server.tool(description="Submit a version of the policy program; returns its id and the static check.")
+    @server.tool(description="Submit a version of the policy program; returns its name (CELL@NUMBER) and the "
+                             "static check.")
     async def submit_program(source: str) -> list:
         return await call("submit_program", source=source)
 
-    @server.tool(description="Run a version on development seeds (e.g. '51-53') and wait; returns what happened.")
-    async def run_development(version: int, seeds: str) -> list:
+    @server.tool(description="Run a version (CELL@NUMBER) on development seeds (e.g. '51-53') and wait; returns "
+                             "what happened, each capture with its frame hash.")
+    async def run_development(version: str | int, seeds: str) -> list:
         return await call("run_development", version=version, seeds=seeds)
 
-    @server.tool(description="Freeze a version: the one the sealed evaluation will run. Final.")
-    async def freeze(version: int) -> list:
+    @server.tool(description="A frame your program captured in a development episode (by the hash the trace lists).")
+    async def read_frame(run: int, seed: int, frame: str) -> list:
+        return await call("read_frame", run=run, seed=seed, frame=frame)
+
+    @server.tool(description="Freeze a version (CELL@NUMBER): the one the sealed evaluation will run. Final.")
+    async def freeze(version: str | int) -> list:
         return await call("freeze", version=version)
 
     return server

@@ -2,14 +2,20 @@ from __future__ import annotations
 
 from datetime import datetime
 
+from typing import Annotated
+
 from pydantic import BaseModel, Field
 
+from server.params import MAX_INT
+
 from server.agents.models import AgentSession
+from server.agents.service import visible_error
+from server.auth.service import Principal
 
 
 class SessionIn(BaseModel):
     model: str = Field(description="an Anthropic model name")
-    limits: dict[str, int] = Field(default_factory=dict, description="max_turns, max_output_tokens, max_wall_seconds, "
+    limits: dict[str, Annotated[int, Field(ge=0, le=MAX_INT)]] = Field(default_factory=dict, description="max_turns, max_output_tokens, max_wall_seconds, "
                                                                      "max_versions, max_dev_episodes, max_tokens_per_turn")
 
 
@@ -35,8 +41,9 @@ class SessionOut(BaseModel):
     finished_at: datetime | None
 
     @classmethod
-    def of(cls, a: AgentSession) -> "SessionOut":
-        return cls(id=a.id, cell=a.cell_id, model=a.model, state=a.state, stop_reason=a.stop_reason, error=a.error,
+    def of(cls, a: AgentSession, principal: Principal) -> "SessionOut":
+        return cls(id=a.id, cell=a.cell_id, model=a.model, state=a.state, stop_reason=a.stop_reason,
+                   error=visible_error(principal, a),
                    limits=a.limits, turns=a.turns, tool_calls=a.tool_calls, input_tokens=a.input_tokens,
                    output_tokens=a.output_tokens, cost_usd=a.cost_usd, versions_submitted=a.versions_submitted,
                    dev_episodes=a.dev_episodes, frozen_version=a.frozen_version_id,
@@ -48,5 +55,5 @@ class SessionDetail(SessionOut):
     transcript: list
 
     @classmethod
-    def of(cls, a: AgentSession) -> "SessionDetail":
-        return cls(**SessionOut.of(a).model_dump(), transcript=a.transcript or [])
+    def of(cls, a: AgentSession, principal: Principal) -> "SessionDetail":
+        return cls(**SessionOut.of(a, principal).model_dump(), transcript=a.transcript or [])

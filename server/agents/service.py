@@ -34,6 +34,17 @@ def create(session: Session, principal: Principal, cell_id: str, model: str, lim
     return agent
 
 
+AGENT_ERROR = "the session failed on the server; an admin can read why"
+
+
+def visible_error(principal: Principal, agent: AgentSession) -> str | None:
+    """Why a session failed: in full for admins (tracebacks, the model API's answer), which name server
+    paths and hosts; to the cell's agent keys only that it failed."""
+    if agent.error is None or principal.is_admin:
+        return agent.error
+    return AGENT_ERROR
+
+
 def get(session: Session, principal: Principal, session_id: int) -> AgentSession:
     return get_in_scope(session, principal, AgentSession, session_id, "agent session")
 

@@ -24,6 +24,7 @@ LONG_LIST = 24
 POLL_SECONDS = 0.5
 RUN_TIMEOUT_SECONDS = 1800
 
+VERSION = {"type": "string", "description": "the version as submit_program named it, CELL@NUMBER"}
 TOOLS = [
     {"name": "read_brief", "description": "The cell's brief: task, robot, API reference, budgets, packs, rules.",
      "input_schema": {"type": "object", "properties": {}}},
@@ -41,27 +42,33 @@ TOOLS = [
                     "matplotlib figures left open.",
      "input_schema": {"type": "object", "properties": {"code": {"type": "string"}}, "required": ["code"]}},
     {"name": "submit_program",
-     "description": "Submit a version of the policy program (a module with run(api)); returns its id and the "
-                    "static check's verdict.",
+     "description": "Submit a version of the policy program (a module with run(api)); returns its name "
+                    "(CELL@NUMBER, for run_development and freeze) and the static check's verdict.",
      "input_schema": {"type": "object", "properties": {"source": {"type": "string"}}, "required": ["source"]}},
     {"name": "run_development",
      "description": "Run a version on development seeds (e.g. '51-53') and wait; returns what happened in each "
-                    "episode (how it ended, steps, calls, errors, printed output, the call trace).",
+                    "episode (how it ended, steps, calls, errors, printed output, the call trace; each capture "
+                    "lists its frame for read_frame).",
      "input_schema": {"type": "object", "properties": {
-         "version": {"type": "integer"}, "seeds": {"type": "string"}}, "required": ["version", "seeds"]}},
+         "version": VERSION, "seeds": {"type": "string"}}, "required": ["version", "seeds"]}},
+    {"name": "read_frame",
+     "description": "A frame your program captured in a development episode, as it got it (RGB), by the "
+                    "'frame' hash that run_development lists for the capture.",
+     "input_schema": {"type": "object", "properties": {
+         "run": {"type": "integer"}, "seed": {"type": "integer"}, "frame": {"type": "string"}},
+         "required": ["run", "seed", "frame"]}},
     {"name": "freeze", "description": "Freeze a version: the one the sealed evaluation will run. Final.",
-     "input_schema": {"type": "object", "properties": {"version": {"type": "integer"}}, "required": ["version"]}},
+     "input_schema": {"type": "object", "properties": {"version": VERSION}, "required": ["version"]}},
 ]
 TOOL_NAMES = {tool["name"] for tool in TOOLS}
 
-# How an episode ended, told without the success signal.
+# How an episode ended, in words (the server shows an agent no ending derived from the success signal).
 EXITS = {
-    "success": "stopped by the harness before the program returned",
     "returned": "run() returned", "raised": "run() raised", "horizon": "the step horizon was reached",
     "wall_clock": "the wall-clock limit was reached", "cpu_limit": "the CPU-time limit was reached",
     "crashed": "the program's process crashed", "jail_violation": "a forbidden system call killed the program",
     "protocol_error": "the program broke the channel's protocol", "refused": "the static check refused it",
-    "infrastructure": "the worker failed (not the program)",
+    "infrastructure": "the worker failed (not the program)", "ended": "the episode ended",
 }
 
 
@@ -82,8 +89,8 @@ def text(value) -> dict:
     return {"type": "text", "text": value[:MAX_TEXT] + ("\n[truncated]" if len(value) > MAX_TEXT else "")}
 
 
-def image(png: bytes) -> dict:
-    return {"type": "image", "media_type": "image/png", "data": base64.b64encode(png).decode()}
+def image(data: bytes, media_type: str = "image/png") -> dict:
+    return {"type": "image", "media_type": media_type, "data": base64.b64encode(data).decode()}
 
 
 class CellTools:
@@ -155,10 +162,10 @@ class CellTools:
             raise ToolError(response.text[:4000])
         version = response.json()
         self.versions_submitted += response.status_code == 201
-        return [text({"version": version["id"], "number": version["number"], "sha256": version["sha256"],
-                      "check": version["check"], "new": response.status_code == 201})]
+        return [text({"version": version["ref"], "id": version["id"], "number": version["number"],
+                      "sha256": version["sha256"], "check": version["check"], "new": response.status_code == 201})]
 
-    def run_development(self, version: int, seeds: str) -> list[dict]:
+    def run_development(self, version: int | str, seeds: str) -> list[dict]:
         try:
             wanted = count_seeds(seeds)
         except Invalid as exc:
@@ -173,10 +180,14 @@ class CellTools:
         episodes = [self._request("GET", f"/runs/{run['id']}/episodes/{seed}").json() for seed in run["seeds"]]
         return [text({"run": run["id"], "version": version, "episodes": [_uninterpreted(e) for e in episodes]})]
 
-    def freeze(self, version: int) -> list[dict]:
+    def read_frame(self, run: int, seed: int, frame: str) -> list[dict]:
+        data = self._request("GET", f"/runs/{int(run)}/episodes/{int(seed)}/frames/{frame}").content
+        return [image(data, "image/jpeg")]
+
+    def freeze(self, version: int | str) -> list[dict]:
         frozen = self._request("POST", f"/versions/{version}/freeze").json()
         self.frozen_version = frozen["id"]
-        return [text({"frozen": frozen["id"], "sha256": frozen["sha256"]})]
+        return [text({"frozen": frozen["ref"], "id": frozen["id"], "sha256": frozen["sha256"]})]
 
     def _check(self, limit: str, used: int, more: int, what: str) -> None:
         cap = self.limits.get(limit)
@@ -185,14 +196,18 @@ class CellTools:
 
 
 def _uninterpreted(episode: dict) -> dict:
+    """What happened, as the server shows it to this key: `success` only where development feedback is on."""
     trace = episode.get("trace") or []
-    return {
+    told = {
         "seed": episode["seed"], "ended": EXITS.get(episode["exit_reason"], episode["exit_reason"]),
         "steps": episode["steps"], "sim_time_s": episode["sim_time"], "calls": (episode.get("calls") or {}).get("by_call"),
         "error": episode.get("error"), "output": (episode.get("output") or "")[-4000:],
-        "trace": [{k: v for k, v in t.items() if k in ("i", "call", "args", "result", "error", "t_sim")}
+        "trace": [{k: v for k, v in t.items() if k in ("i", "call", "args", "result", "error", "ended", "t_sim", "frame")}
                   for t in trace[:200]],
     }
+    if episode.get("success") is not None:
+        told["success"] = episode["success"]
+    return told
 
 
 def _summarize(value):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from sandbox.api_spec import CALLS
 from sandbox.static_check import MAX_SOURCE_BYTES
+from server.catalog.development import QUEUE_CAP
 from server.catalog.models import Cell
 
 TEMPLATE = """\
@@ -26,8 +27,8 @@ An optional top-level literal dict `PROVENANCE` may say where each constant came
 
 Calls raise `ApiError` when the worker refuses them (bad arguments, an unknown camera). There is no
 success or termination flag: the program must verify its own outcome (grasp, placement) from what it
-senses. The episode ends when `run` returns, the horizon is reached, a budget is spent, the wall clock
-runs out, or the task's success predicate holds (success is latched).
+senses. The episode ends when `run` returns or raises, the horizon is reached, a budget is spent or the
+wall clock runs out, never because the task was achieved; whether it was is judged by the benchmark.
 
 ## Budgets per episode
 {budgets}
@@ -38,6 +39,8 @@ runs out, or the task's success predicate holds (success is latched).
 ## Development
 Run development episodes on seeds {dev_lo}-{dev_hi} (the development band). Sealed evaluation uses other
 seeds that you never see.
+{development}
+Name a program version by CELL@NUMBER, as submitting it tells you (e.g. `{cell_id}@1`), or by its id.
 """
 
 
@@ -78,10 +81,27 @@ def pack_lines(cell: Cell, packs: list[tuple[int, object]]) -> str:
     return f"This cell has {len(packs)} pack(s), one per demonstration:\n{listed}\n" + PACK_LAYOUT.format(cell_id=cell.id)
 
 
+def development_lines(cell: Cell) -> str:
+    if cell.dev_episode_budget == 0:
+        runs = ("This cell has no development episodes: the verification loop is removed. Submit versions "
+                "and freeze the one you judge best without running it.")
+    else:
+        runs = (f"This cell's development budget: {cell.dev_episode_budget} development episodes in all, and at "
+                f"most {QUEUE_CAP} of them waiting to start at once.")
+    versions = f"At most {cell.dev_version_budget} program versions in all."
+    feedback = ("Development feedback is on for this cell: each development episode's result says whether the "
+                "task's success predicate held (`success`)." if cell.dev_feedback else
+                "You are not told whether a development episode succeeded: judge from what your program senses, "
+                "logs and prints, and from the trace.")
+    return (f"{runs} {versions} A request past a budget is refused (HTTP 429, saying which budget); "
+            f"GET /api/v1/cells/{cell.id} shows what is left. {feedback}")
+
+
 def render(cell: Cell, packs: list[tuple[int, object]] = ()) -> str:
     task = cell.task
     return TEMPLATE.format(
         cell_id=cell.id, intent=cell.intent, notes=task.notes, cameras=", ".join(task.cameras),
         horizon=task.horizon, max_bytes=MAX_SOURCE_BYTES, api=api_reference(), budgets=budget_lines(cell.budgets),
         dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi, packs=pack_lines(cell, list(packs)),
+        development=development_lines(cell),
     )

@@ -11,10 +11,15 @@ from dataclasses import dataclass, field
 
 DEV_BAND = (51, 65)
 SEALED_BAND = (1, 50)
-# arm -> (demonstrations per source task, pack variant); the images-only and raw arms are the
-# paper's ablations and come on the stock axis only.
-ARMS = {"k0": (0, None), "k1": (1, "full"), "k3": (3, "full"), "k3-images": (3, "images"), "k3-raw": (3, "raw")}
-ABLATION_ARMS = ("k3-images", "k3-raw")
+# arm -> (demonstrations per source task, pack variant); the images-only, raw and no-verification arms
+# are the paper's ablations and come on the stock axis only. k3-noverify is k3 with the verification
+# loop removed: its cells get no development episodes, so the agent freezes a program it never ran.
+ARMS = {"k0": (0, None), "k1": (1, "full"), "k3": (3, "full"), "k3-images": (3, "images"), "k3-raw": (3, "raw"),
+        "k3-noverify": (3, "full")}
+ABLATION_ARMS = ("k3-images", "k3-raw", "k3-noverify")
+# A cell's development budget as it is created (an admin may change it: PATCH /cells/{cell}/development).
+DEV_EPISODES, DEV_VERSIONS = 100, 20
+ARM_DEV_EPISODES = {"k3-noverify": 0}
 DEFAULT_BUDGETS = {"capture": 60, "motion": 400, "perception": 60, "log": 1000, "wall_seconds": 120}
 
 ORACLE_NOTE = (
@@ -150,6 +155,8 @@ class CellDef:
     env_name: str | None
     scene: dict
     demo_tasks: list[str]
+    dev_episodes: int = DEV_EPISODES
+    dev_versions: int = DEV_VERSIONS
     dev_band: tuple[int, int] = DEV_BAND
     sealed_band: tuple[int, int] = SEALED_BAND
 
@@ -161,7 +168,8 @@ def cell_id(task_id: str, axis: str, arm: str) -> str:
 def cells() -> list[CellDef]:
     return [
         CellDef(cell_id(task.id, name, arm), task.id, name, arm, axis.intent or task.intent, dict(task.budgets),
-                axis.env_name, dict(axis.scene), [] if arm == "k0" else [task.id])
+                axis.env_name, dict(axis.scene), [] if arm == "k0" else [task.id],
+                dev_episodes=ARM_DEV_EPISODES.get(arm, DEV_EPISODES))
         for task in TASKS
         for name, axis in task.axes.items()
         for arm in ARMS

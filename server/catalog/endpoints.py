@@ -2,38 +2,52 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from server.catalog import brief, service
-from server.catalog.schemas import BriefOut, CellOut, TaskOut
-from server.dependencies import PrincipalDep, SessionDep
+from server.catalog import brief, development, service
+from server.catalog.schemas import BriefOut, CellOut, DevelopmentIn, DevelopmentOut, TaskOut
+from server.dependencies import AdminDep, PrincipalDep, SessionDep
+from server.openapi import errors
 from server.packs.service import packs_of
 
 router = APIRouter(tags=["catalog"])
 
 
-@router.get("/tasks", response_model=list[TaskOut])
-def list_tasks(session: SessionDep, _: PrincipalDep):
-    return [TaskOut.of(t) for t in service.list_tasks(session)]
+@router.get("/tasks", response_model=list[TaskOut], responses=errors())
+def list_tasks(session: SessionDep, principal: PrincipalDep):
+    """The tasks of the caller's cells (every task for an admin)."""
+    return [TaskOut.of(t, principal) for t in service.list_tasks(session, principal)]
 
 
-@router.get("/tasks/{task_id}", response_model=TaskOut)
-def get_task(task_id: str, session: SessionDep, _: PrincipalDep):
-    return TaskOut.of(service.get_task(session, task_id))
+@router.get("/tasks/{task_id}", response_model=TaskOut, responses=errors(404))
+def get_task(task_id: str, session: SessionDep, principal: PrincipalDep):
+    return TaskOut.of(service.get_task(session, task_id, principal), principal)
 
 
-@router.get("/cells", response_model=list[CellOut])
+@router.get("/cells", response_model=list[CellOut], responses=errors())
 def list_cells(session: SessionDep, principal: PrincipalDep):
-    return [CellOut.of(c) for c in service.list_cells(session, principal)]
+    return [CellOut.of(c, development.development(session, c)) for c in service.list_cells(session, principal)]
 
 
-@router.get("/cells/{cell_id}", response_model=CellOut)
+@router.get("/cells/{cell_id}", response_model=CellOut, responses=errors(404))
 def get_cell(cell_id: str, session: SessionDep, principal: PrincipalDep):
-    return CellOut.of(service.get_cell(session, principal, cell_id))
+    """The cell, with what its development budget has left."""
+    cell = service.get_cell(session, principal, cell_id)
+    return CellOut.of(cell, development.development(session, cell))
 
 
-@router.get("/cells/{cell_id}/brief", response_model=BriefOut)
+@router.patch("/cells/{cell_id}/development", response_model=CellOut, responses=errors(400, 403, 404, 422))
+def configure_development(cell_id: str, body: DevelopmentIn, session: SessionDep, principal: AdminDep):
+    """Set the cell's development budget (episodes, versions) and whether its agents see development
+    success (an ablation; off unless set). The brief states what applies."""
+    cell = development.configure(session, service.get_cell(session, principal, cell_id).id,
+                                 episodes=body.episodes, versions=body.versions, feedback=body.feedback)
+    return CellOut.of(cell, development.development(session, cell))
+
+
+@router.get("/cells/{cell_id}/brief", response_model=BriefOut, responses=errors(404))
 def get_brief(cell_id: str, session: SessionDep, principal: PrincipalDep):
     cell = service.get_cell(session, principal, cell_id)
     packs = packs_of(session, cell.id)
     return BriefOut(cell=cell.id, intent=cell.intent, cameras=cell.task.cameras, horizon=cell.task.horizon,
                     dev_seeds=(cell.dev_seed_lo, cell.dev_seed_hi), budgets=cell.budgets,
-                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs))
+                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs),
+                    development=DevelopmentOut.of(development.development(session, cell)))

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import ForeignKey, String, Text
+from sqlalchemy import ForeignKey, String, Text, false as sa_false
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from server.database import Base, JSONDoc, UTCDateTime, utcnow
@@ -54,6 +54,12 @@ class Cell(Base):
     sealed_seed_lo: Mapped[int]
     sealed_seed_hi: Mapped[int]
     budgets: Mapped[dict] = mapped_column(JSONDoc)
+    # Development, bounded per cell (server/catalog/development.py): episodes and versions in all, and
+    # whether its agents are told the benchmark's success predicate for development episodes (ablations).
+    dev_episode_budget: Mapped[int] = mapped_column(default=100, server_default="100")
+    dev_version_budget: Mapped[int] = mapped_column(default=20, server_default="20")
+    dev_feedback: Mapped[bool] = mapped_column(default=False, server_default=sa_false())
+    last_served_at: Mapped[datetime | None] = mapped_column(UTCDateTime)  # the queue's round-robin between cells
     frozen_version_id: Mapped[int | None] = mapped_column(
         ForeignKey("program_versions.id", use_alter=True, name="fk_cells_frozen_version_id_program_versions")
     )

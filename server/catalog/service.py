@@ -19,7 +19,9 @@ def sync_builtin(session: Session) -> None:
     session.flush()
     for c in builtin.cells():
         _check_bands(c.id, c.dev_band, c.sealed_band)
-        cell = session.get(Cell, c.id) or Cell(id=c.id)
+        cell = session.get(Cell, c.id)
+        if cell is None:  # a new cell's development budget; an admin's later settings stay
+            cell = Cell(id=c.id, dev_episode_budget=c.dev_episodes, dev_version_budget=c.dev_versions)
         cell.task_id, cell.axis, cell.arm, cell.intent = c.task_id, c.axis, c.arm, c.intent
         cell.scene, cell.budgets, cell.env_name, cell.demo_tasks = c.scene, c.budgets, c.env_name, c.demo_tasks
         cell.dev_seed_lo, cell.dev_seed_hi = c.dev_band
@@ -32,13 +34,19 @@ def _check_bands(cell_id: str, dev: tuple[int, int], sealed: tuple[int, int]) ->
         raise ValueError(f"cell {cell_id}: development band {dev} and sealed band {sealed} must be disjoint ranges")
 
 
-def list_tasks(session: Session) -> list[Task]:
-    return list(session.scalars(select(Task).order_by(Task.id)))
+def list_tasks(session: Session, principal: Principal) -> list[Task]:
+    """The tasks the caller may see: all of them for an admin, an agent's own cells' tasks otherwise."""
+    query = select(Task).order_by(Task.id)
+    if not principal.is_admin:
+        query = query.where(Task.id.in_(select(Cell.task_id).where(Cell.id.in_(principal.cell_ids))))
+    return list(session.scalars(query))
 
 
-def get_task(session: Session, task_id: str) -> Task:
+def get_task(session: Session, task_id: str, principal: Principal | None = None) -> Task:
+    """The task; for a caller (`principal`), only if one of its cells is of it. Otherwise 404."""
     task = session.get(Task, task_id)
-    if task is None:
+    scoped = principal is not None and not principal.is_admin
+    if task is None or (scoped and not any(c.task_id == task.id for c in list_cells(session, principal))):
         raise NotFound(f"task {task_id!r} not found")
     return task
 

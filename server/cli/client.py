@@ -36,6 +36,9 @@ class Client:
     def post(self, path: str, **kwargs):
         return self.request("POST", path, **kwargs)
 
+    def patch(self, path: str, **kwargs):
+        return self.request("PATCH", path, **kwargs)
+
 
 def _detail(response: httpx.Response) -> str:
     try:

@@ -72,6 +72,10 @@ def cmd_doctor(args) -> None:
         print(f"                lacks {', '.join(report['missing'])}; allowed by ENCORE_JAIL_ALLOW_WEAKER")
     else:
         print(f"                lacks {', '.join(report['missing'])}: sealed evaluation is refused here")
+    readable = report["readable"]
+    print(f"\nreadable by a policy program: {readable['programs']}")
+    print("readable by analysis code:    " + "\n                              ".join(readable["analysis"]))
+    print(f"everything else:              {readable['hidden']}")
     print(f"\nrendering:      {report['rendering']}")
     print("versions:       " + ", ".join(f"{k} {v}" for k, v in report["versions"].items()))
 
@@ -223,13 +227,15 @@ def cmd_submit(args) -> None:
                                      files={"file": (path.name, data, "text/x-python")})
     if args.json:
         emit_json(version)
-    else:
-        print(f"version {version['id']} (#{version['number']} of {version['cell']}) sha256 {version['sha256']}")
+    else:  # the name alone on stdout, for V=$(encore submit ...)
+        print(version["ref"])
+        print(f"(version {version['number']} of {version['cell']}, id {version['id']}, sha256 {version['sha256']})",
+              file=sys.stderr)
 
 
 def cmd_versions(args) -> None:
     versions = client_from(args).get(f"/cells/{args.cell}/versions")
-    emit_json(versions) if args.json else table(versions, ["id", "number", "sha256", "size", "created_at"])
+    emit_json(versions) if args.json else table(versions, ["ref", "id", "number", "sha256", "size", "created_at"])
 
 
 def cmd_dev_run(args) -> None:
@@ -257,10 +263,13 @@ def _print_run(run: dict, as_json: bool) -> None:
     if as_json:
         emit_json(run)
         return
+    successes = "" if run["successes"] is None else f", {run['successes']} successes"
+    sealed = ", outcomes sealed until the band completes" if run["episodes"] is None else ""
     print(f"run {run['id']}: {run['kind']} run of version {run['version']} on {run['cell']}, {run['state']}, "
-          f"{run['finished']}/{run['total']} finished, successes: {run['successes'] if run['successes'] is not None else 'sealed'}")
+          f"{run['finished']}/{run['total']} finished{successes}{sealed}")
     if run["episodes"]:
-        table(run["episodes"], ["seed", "state", "success", "exit_reason", "steps", "wall_time"])
+        shown = any(e["success"] is not None for e in run["episodes"])
+        table(run["episodes"], ["seed", "state"] + (["success"] if shown else []) + ["exit_reason", "steps", "wall_time"])
 
 
 def cmd_freeze(args) -> None:
@@ -268,7 +277,7 @@ def cmd_freeze(args) -> None:
     if args.json:
         emit_json(version)
     else:
-        print(f"cell {version['cell']} frozen at version {version['id']} (#{version['number']}), sha256 {version['sha256']}")
+        print(f"cell {version['cell']} frozen at {version['ref']} (id {version['id']}), sha256 {version['sha256']}")
 
 
 def cmd_seal(args) -> None:
@@ -351,6 +360,26 @@ def cmd_sessions(args) -> None:
                    "output_tokens", "cost_usd"])
 
 
+def development_settings(args) -> dict:
+    """--dev-episodes, --dev-versions, --dev-feedback as the body of PATCH /cells/{cell}/development."""
+    settings = {"episodes": args.dev_episodes, "versions": args.dev_versions,
+                "feedback": None if args.dev_feedback is None else args.dev_feedback == "on"}
+    return {k: v for k, v in settings.items() if v is not None}
+
+
+def cmd_development(args) -> None:
+    client = client_from(args)
+    settings = development_settings(args)
+    cell = client.patch(f"/cells/{args.cell}/development", json=settings) if settings else client.get(f"/cells/{args.cell}")
+    d = cell["development"]
+    if args.json:
+        emit_json(d)
+        return
+    print(f"{cell['id']}: {d['episodes']['left']} of {d['episodes']['budget']} development episodes left, "
+          f"{d['versions']['left']} of {d['versions']['budget']} versions left, {d['queued']} waiting "
+          f"(at most {d['queue_cap']}), success feedback {'on' if d['feedback'] else 'off'}")
+
+
 def cmd_campaign(args) -> None:
     """Develop many cells with fresh agents (a bounded number at once), seal what froze, print the board."""
     client = client_from(args)
@@ -367,6 +396,8 @@ def cmd_campaign(args) -> None:
     while pending or active:
         while pending and len(active) < args.concurrency:
             cell = pending.pop(0)
+            if settings := development_settings(args):  # this campaign's development budget, per cell
+                client.patch(f"/cells/{cell}/development", json=settings)
             active[client.post(f"/cells/{cell}/agent-sessions", json={"model": args.model,
                                                                     "limits": _limits(args.limit)})["id"]] = cell
         time.sleep(args.poll)
@@ -418,7 +449,8 @@ def cmd_show(args) -> None:
 
 
 def _print_episode(e: dict) -> None:
-    print(f"episode seed {e['seed']} of run {e['run']}: {e['state']}, success={e['success']}, "
+    success = "" if e["success"] is None else f"success={e['success']}, "
+    print(f"episode seed {e['seed']} of run {e['run']}: {e['state']}, {success}"
           f"exit={e['exit_reason']}, steps={e['steps']}, wall={e['wall_time']}s")
     print(f"calls: {json.dumps((e['calls'] or {}).get('by_call', {}))}")
     for entry in e["trace"] or []:
@@ -431,6 +463,14 @@ def _print_episode(e: dict) -> None:
 
 
 # --- the parser -----------------------------------------------------------------------------------
+def development_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dev-episodes", type=int, metavar="N",
+                   help="development episodes per cell in all (0: the verification loop removed)")
+    p.add_argument("--dev-versions", type=int, metavar="N", help="program versions per cell in all")
+    p.add_argument("--dev-feedback", choices=["on", "off"],
+                   help="whether agents see development success (an ablation; off by default)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--json", action="store_true", help="machine-readable output")
@@ -515,13 +555,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("cell")
     p.set_defaults(func=cmd_versions)
     p = commands.add_parser("dev-run", parents=[common], help="run a version on development seeds")
-    p.add_argument("version", type=int)
+    p.add_argument("version", help="CELL@NUMBER, as submit prints it (or the version's id)")
     p.add_argument("--seeds", help="e.g. 51-55,60 (default: the whole development band)")
     p.add_argument("--wait", action="store_true", help="wait for the run, with a progress bar")
     p.add_argument("--poll", type=float, default=0.5, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_dev_run)
     p = commands.add_parser("freeze", parents=[common], help="freeze a version: the one its cell is judged by")
-    p.add_argument("version", type=int)
+    p.add_argument("version", help="CELL@NUMBER (or the version's id)")
     p.set_defaults(func=cmd_freeze)
     p = commands.add_parser("seal", parents=[common], help="run a frozen cell's sealed evaluation (admin)")
     p.add_argument("cell")
@@ -551,8 +591,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--concurrency", type=int, default=2)
     p.add_argument("--limit", action="append", default=[], metavar="NAME=N")
     p.add_argument("--no-seal", dest="seal", action="store_false")
+    development_flags(p)
     p.add_argument("--poll", type=float, default=2.0, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_campaign)
+    p = commands.add_parser("development", parents=[common],
+                            help="a cell's development budget and feedback: show them, or set them (admin)")
+    p.add_argument("cell")
+    development_flags(p)
+    p.set_defaults(func=cmd_development)
     p = commands.add_parser("mcp", help="serve the cell's development tools over MCP (for any coding agent)")
     p.add_argument("--url", help=f"the Encore server (ENCORE_URL; default {DEFAULT_URL})")
     p.add_argument("--key", help="the agent key, for stdio (ENCORE_KEY)")
@@ -563,7 +609,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_mcp)
     p = commands.add_parser("show", parents=[common], help="show a run, an episode, a version or an agent session")
     p.add_argument("what", choices=["run", "episode", "version", "session"])
-    p.add_argument("id", type=int)
+    p.add_argument("id", help="the run's or session's id; a version's CELL@NUMBER or id")
     p.add_argument("seed", type=int, nargs="?")
     p.set_defaults(func=cmd_show)
     return parser

@@ -17,6 +17,7 @@ from server.auth.service import Principal
 from server.catalog.models import Cell
 from server.programs.models import ProgramVersion
 from server.runs.models import Run
+from server.runs.visibility import shows_dev_success
 
 
 @dataclass
@@ -36,13 +37,22 @@ class CellResult:
     dev_episodes: int
     first_dev_success_version: int | None  # the version number (1-based) of the first dev success
     dev_success_by_version: dict[int, list[int]]  # version number -> [successes, episodes]
+    dev_success_shown: bool = True  # False: the caller may not see this cell's development success
     agent_hours: float | None = None
     output_tokens: int | None = None
 
 
 def cell_results(session: Session, principal: Principal) -> list[CellResult]:
+    """Each visible cell's row; development success only where the caller may see it."""
     cells = session.scalars(select(Cell).order_by(Cell.id))
-    return [_result(session, cell) for cell in cells if principal.can_see(cell.id)]
+    return [_result(session, cell) if shows_dev_success(principal, cell) else _hide_dev_success(_result(session, cell))
+            for cell in cells if principal.can_see(cell.id)]
+
+
+def _hide_dev_success(result: CellResult) -> CellResult:
+    result.dev_success_shown, result.first_dev_success_version = False, None
+    result.dev_success_by_version = {}
+    return result
 
 
 def _result(session: Session, cell: Cell) -> CellResult:
@@ -118,13 +128,14 @@ def development(results: list[CellResult]) -> list[dict]:
             groups[r.arm].append(r)
     summary = []
     for arm, rows in sorted(groups.items()):
+        shown = all(r.dev_success_shown for r in rows)
         firsts = [r.first_dev_success_version for r in rows if r.first_dev_success_version is not None]
         summary.append({
             "arm": arm, "cells": len(rows),
             "median_versions": statistics.median(r.versions for r in rows),
             "median_dev_episodes": statistics.median(r.dev_episodes for r in rows),
-            "cells_with_a_dev_success": len(firsts),
-            "median_first_success_version": statistics.median(firsts) if firsts else None,
+            "cells_with_a_dev_success": len(firsts) if shown else None,
+            "median_first_success_version": statistics.median(firsts) if firsts and shown else None,
             "median_agent_hours": _median([r.agent_hours for r in rows]),
             "median_output_tokens": _median([r.output_tokens for r in rows]),
         })

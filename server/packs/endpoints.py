@@ -15,6 +15,7 @@ from sqlalchemy import select
 from server.catalog.models import Cell
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import Invalid, TooLarge
+from server.openapi import errors
 from server.packs import service
 from server.packs.schemas import AnalysisIn, AnalysisImage, AnalysisOut, DemonstrationOut, IngestOut, PackOut
 
@@ -31,7 +32,7 @@ def _blobs(request: Request):
 
 
 @router.post("/tasks/{task_id}/demonstrations", response_model=IngestOut, status_code=201,
-             openapi_extra={"requestBody": {"required": True, "content": {
+             responses=errors(403, 404, 413, 422), openapi_extra={"requestBody": {"required": True, "content": {
                  "application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}}}})
 async def upload_demonstrations(task_id: str, request: Request, session: SessionDep, _: AdminDep):
     """Upload an HDF5 file of demonstrations (robomimic/LIBERO layout); each becomes packs for the task's cells."""
@@ -72,17 +73,17 @@ async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, 
     return path, digest.hexdigest()
 
 
-@router.get("/tasks/{task_id}/demonstrations", response_model=list[DemonstrationOut])
+@router.get("/tasks/{task_id}/demonstrations", response_model=list[DemonstrationOut], responses=errors(403, 404))
 def list_demonstrations(task_id: str, session: SessionDep, _: AdminDep):
     return [DemonstrationOut.of(d) for d in service.list_demonstrations(session, task_id)]
 
 
-@router.get("/cells/{cell_id}/packs", response_model=list[PackOut])
+@router.get("/cells/{cell_id}/packs", response_model=list[PackOut], responses=errors(404))
 def list_packs(cell_id: str, session: SessionDep, principal: PrincipalDep):
     return [PackOut.of(position, pack) for position, pack in service.cell_packs_for(session, principal, cell_id)]
 
 
-@router.get("/cells/{cell_id}/packs.zip", response_class=Response)
+@router.get("/cells/{cell_id}/packs.zip", response_class=Response, responses=errors(404))
 def download_cell_packs(cell_id: str, request: Request, session: SessionDep, principal: PrincipalDep):
     """Every pack of the cell in one archive: pack_<i>/ directories and a manifest."""
     packs = service.cell_packs_for(session, principal, cell_id)
@@ -91,14 +92,14 @@ def download_cell_packs(cell_id: str, request: Request, session: SessionDep, pri
                     headers={"Content-Disposition": f'attachment; filename="{cell_id}-packs.zip"'})
 
 
-@router.get("/cells/{cell_id}/packs/{sha256}", response_class=Response)
+@router.get("/cells/{cell_id}/packs/{sha256}", response_class=Response, responses=errors(404))
 def download_pack(cell_id: str, sha256: str, request: Request, session: SessionDep, principal: PrincipalDep):
     pack = service.pack_for(session, principal, cell_id, sha256)
     return Response(_blobs(request).read(service.PACKS, pack.sha256, ".zip"), media_type="application/zip",
                     headers={"Content-Disposition": f'attachment; filename="{pack.sha256}.zip"'})
 
 
-@router.get("/cells/{cell_id}/packs/{sha256}/files/{path:path}", response_class=Response)
+@router.get("/cells/{cell_id}/packs/{sha256}/files/{path:path}", response_class=Response, responses=errors(404))
 def pack_file(cell_id: str, sha256: str, path: str, request: Request, session: SessionDep, principal: PrincipalDep):
     """One file of a pack (keyframe images, the event table, the state path...)."""
     pack = service.pack_for(session, principal, cell_id, sha256)
@@ -119,7 +120,7 @@ def _analysis_zygote(request: Request):
     return state.analysis_zygote
 
 
-@router.post("/cells/{cell_id}/packs/analysis", response_model=AnalysisOut)
+@router.post("/cells/{cell_id}/packs/analysis", response_model=AnalysisOut, responses=errors(400, 404, 413, 422))
 def analyze_packs(cell_id: str, body: AnalysisIn, request: Request, session: SessionDep, principal: PrincipalDep):
     """Run Python on the cell's packs in the jail: they are the working directory (pack_0/, ...),
     read-only. Printed output and images (show(array), or matplotlib figures) come back."""

@@ -8,6 +8,8 @@ from fastapi.concurrency import run_in_threadpool
 from sandbox.static_check import MAX_SOURCE_BYTES
 from server.dependencies import PrincipalDep, SessionDep
 from server.errors import Invalid, TooLarge
+from server.openapi import errors
+from server.params import VersionRef
 from server.programs import service
 from server.programs.schemas import VersionDetail, VersionIn, VersionOut
 
@@ -32,10 +34,12 @@ SUBMIT_BODIES = {
 
 
 @router.post("/cells/{cell_id}/versions", response_model=VersionOut, status_code=201, openapi_extra=SUBMIT_BODIES,
-             responses={200: {"description": "identical source: the existing version", "model": VersionOut}})
+             responses={200: {"description": "identical source: the existing version", "model": VersionOut},
+                        **errors(400, 404, 409, 413, 422, 429)})
 async def submit_version(cell_id: str, request: Request, response: Response, session: SessionDep,
                          principal: PrincipalDep):
-    """Submit a program version as JSON `{"source": ...}`, a multipart file upload, or raw text."""
+    """Submit a program version as JSON `{"source": ...}`, a multipart file upload, or raw text. Each new
+    version uses one of the cell's version budget (429 when it is spent); identical source does not."""
     source = await _read_source(request)
     version, created = await run_in_threadpool(service.submit, session, principal, cell_id, source)
     if not created:
@@ -87,17 +91,17 @@ def _decode(data: bytes) -> str:
         raise Invalid(f"the program is not valid UTF-8 (byte {exc.start})") from None
 
 
-@router.get("/cells/{cell_id}/versions", response_model=list[VersionOut])
+@router.get("/cells/{cell_id}/versions", response_model=list[VersionOut], responses=errors(404))
 def list_versions(cell_id: str, session: SessionDep, principal: PrincipalDep):
     return [VersionOut.of(v) for v in service.list_versions(session, principal, cell_id)]
 
 
-@router.post("/versions/{version_id}/freeze", response_model=VersionOut)
-def freeze_version(version_id: int, session: SessionDep, principal: PrincipalDep):
+@router.post("/versions/{version}/freeze", response_model=VersionOut, responses=errors(404, 409, 422))
+def freeze_version(version: VersionRef, session: SessionDep, principal: PrincipalDep):
     """Freeze this version for its cell: its hash is what the sealed evaluation will run."""
-    return VersionOut.of(service.freeze(session, principal, version_id))
+    return VersionOut.of(service.freeze(session, principal, version))
 
 
-@router.get("/versions/{version_id}", response_model=VersionDetail)
-def get_version(version_id: int, session: SessionDep, principal: PrincipalDep):
-    return VersionDetail.of(service.get_version(session, principal, version_id))
+@router.get("/versions/{version}", response_model=VersionDetail, responses=errors(404, 422))
+def get_version(version: VersionRef, session: SessionDep, principal: PrincipalDep):
+    return VersionDetail.of(service.get_version(session, principal, version))

@@ -12,9 +12,10 @@ class VersionIn(BaseModel):
 
 
 class VersionOut(BaseModel):
-    id: int
+    ref: str = Field(description="CELL@NUMBER: how to name this version anywhere (CLI, API, MCP)")
+    id: int = Field(description="its global id (accepted too)")
     cell: str
-    number: int
+    number: int = Field(description="its number in its cell: 1, 2, ...")
     sha256: str
     size: int
     check: dict
@@ -22,7 +23,7 @@ class VersionOut(BaseModel):
 
     @classmethod
     def of(cls, v: ProgramVersion) -> "VersionOut":
-        return cls(id=v.id, cell=v.cell_id, number=v.number, sha256=v.sha256, size=v.size, check=v.check,
+        return cls(ref=f"{v.cell_id}@{v.number}", id=v.id, cell=v.cell_id, number=v.number, sha256=v.sha256, size=v.size, check=v.check,
                    created_at=v.created_at)
 
 

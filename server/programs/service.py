@@ -9,10 +9,14 @@ from sqlalchemy.orm import Session
 from sandbox import static_check
 from server.auth.service import Principal, get_in_scope
 from server.catalog.models import Cell
+from server.catalog import development
 from server.catalog.service import get_cell
 from server.database import utcnow
-from server.errors import Conflict, Invalid
+from server.errors import Conflict, Invalid, NotFound
+from server.params import MAX_INT
 from server.programs.models import ProgramVersion
+
+EXAMPLE_REF = "mw.pick-place.stock.k0@1"
 
 
 def submit(session: Session, principal: Principal, cell_id: str, source: str) -> tuple[ProgramVersion, bool]:
@@ -29,6 +33,7 @@ def submit(session: Session, principal: Principal, cell_id: str, source: str) ->
     existing = _by_hash(session, cell.id, sha256)
     if existing is not None:
         return existing, False
+    development.reserve_version(session, cell.id)
     for _ in range(3):  # two concurrent submissions may race for the next number
         number = (session.scalar(select(func.max(ProgramVersion.number)).where(ProgramVersion.cell_id == cell.id)) or 0) + 1
         version = ProgramVersion(cell_id=cell.id, number=number, sha256=sha256, source=source,
@@ -61,8 +66,27 @@ def freeze(session: Session, principal: Principal, version_id: int) -> ProgramVe
     return version
 
 
-def get_version(session: Session, principal: Principal, version_id: int) -> ProgramVersion:
-    return get_in_scope(session, principal, ProgramVersion, version_id, "program version")
+def get_version(session: Session, principal: Principal, ref: int | str) -> ProgramVersion:
+    """A version by its global id (17, or "17") or by CELL@NUMBER, its number in its cell (the one
+    `submit` returns and the brief uses); one outside the caller's cells is a 404 like a missing one."""
+    text = str(ref)
+    if text.isdigit():
+        if int(text) > MAX_INT:
+            raise NotFound(f"program version {text} not found")
+        return get_in_scope(session, principal, ProgramVersion, int(text), "program version")
+    cell_id, _, number = text.rpartition("@")
+    if not cell_id or not number.isdigit() or int(number) > MAX_INT:
+        raise NotFound(f"program version {text!r} not found: name it CELL@NUMBER (like {EXAMPLE_REF}) or by its id")
+    cell = get_cell(session, principal, cell_id)
+    version = session.scalar(select(ProgramVersion).where(ProgramVersion.cell_id == cell.id,
+                                                          ProgramVersion.number == int(number)))
+    if version is None:
+        raise NotFound(f"cell {cell.id} has no version {number}")
+    return version
+
+
+def version_ref(version: ProgramVersion) -> str:
+    return f"{version.cell_id}@{version.number}"
 
 
 def list_versions(session: Session, principal: Principal, cell_id: str) -> list[ProgramVersion]:

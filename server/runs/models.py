@@ -42,6 +42,7 @@ class Run(Base):
     episodes: Mapped[list["Episode"]] = relationship(
         back_populates="run", order_by="Episode.seed", lazy="selectin"
     )
+    cell: Mapped["Cell"] = relationship()  # noqa: F821  (whose development feedback decides what agents see)
 
 
 class Episode(Base):

@@ -45,15 +45,24 @@ class Job:
     sha256: str
 
 
+def fair_share() -> tuple:
+    """The claim's order between cells: round-robin, the cell served least recently first (a cell never
+    served before first of all), so that one agent's runs cannot keep another's, or a sealed band, waiting.
+    Within a cell, episodes go by id (a sealed band's ids are in a secret random order)."""
+    return (Cell.last_served_at.asc().nulls_first(),)
+
+
 def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float) -> Job | None:
     now = utcnow()
     with transaction(factory) as session:
         next_queued = (
             select(Episode.id)
+            .join(Run, Episode.run_id == Run.id)
+            .join(Cell, Run.cell_id == Cell.id)
             .where(Episode.state == EpisodeState.QUEUED)
-            .order_by(Episode.id)
+            .order_by(*fair_share(), Episode.id)
             .limit(1)
-            .with_for_update(skip_locked=True)
+            .with_for_update(of=Episode, skip_locked=True)
             .scalar_subquery()
         )
         row = session.execute(
@@ -69,6 +78,8 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float) -> J
         ).first()
         if row is None:
             return None
+        served = select(Run.cell_id).join(Episode, Episode.run_id == Run.id).where(Episode.id == row.id)
+        session.execute(update(Cell).where(Cell.id == served.scalar_subquery()).values(last_served_at=now))
         session.execute(update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
         return _job(session, row.id, row.attempt, owner)
 

@@ -1,17 +1,18 @@
-"""Run and episode views. A sealed run shows no per-episode outcome until its whole band is done."""
+"""Run and episode views. What goes into them for a caller is decided in server/runs/visibility.py."""
 
 from __future__ import annotations
 
-from collections import Counter
 from datetime import datetime
+
+from typing import Annotated
 
 from pydantic import BaseModel, Field
 
-from server.runs.models import Episode, EpisodeState, Run
+Seed = Annotated[int, Field(ge=0, le=2**31 - 1)]
 
 
 class RunIn(BaseModel):
-    seeds: str | list[int] | None = Field(
+    seeds: Annotated[str, Field(max_length=1000)] | Annotated[list[Seed], Field(max_length=100)] | None = Field(
         default=None, description="seeds of the development band, as a list or like '51-55,60'; default: all"
     )
 
@@ -21,7 +22,9 @@ class EpisodeOut(BaseModel):
     seed: int
     state: str
     attempt: int
-    success: bool | None = None
+    success: bool | None = Field(default=None, description=(
+        "the benchmark's success predicate: for admins; for a development episode, to agents only where the cell's "
+        "development feedback is on; for a sealed one, to everyone once its band is released"))
     exit_reason: str | None = None
     steps: int | None = None
     sim_time: float | None = None
@@ -30,12 +33,6 @@ class EpisodeOut(BaseModel):
     error: str | None = None
     infra_errors: int = 0
 
-    @classmethod
-    def of(cls, e: Episode) -> "EpisodeOut":
-        return cls(id=e.id, seed=e.seed, state=e.state, attempt=e.attempt, success=e.success,
-                   exit_reason=e.exit_reason, steps=e.steps, sim_time=e.sim_time, wall_time=e.wall_time,
-                   calls=e.calls, error=e.error, infra_errors=len(e.infra_errors or []))
-
 
 class EpisodeDetail(EpisodeOut):
     run: int
@@ -43,13 +40,11 @@ class EpisodeDetail(EpisodeOut):
     trace: list | None = None
     environment: dict | None = None
     timing: dict | None = None
-    video: str | None = Field(default=None, description="sha256 of the episode's video (WebM) from a scene camera")
+    video: str | None = Field(default=None, description="sha256 of the episode's video (WebM) from a scene camera "
+                                                     "(admins only)")
     finished_at: datetime | None = None
-
-    @classmethod
-    def of(cls, e: Episode) -> "EpisodeDetail":
-        return cls(**EpisodeOut.of(e).model_dump(), run=e.run_id, output=e.output, trace=e.trace,
-                   environment=e.environment, timing=e.timing, video=e.video, finished_at=e.finished_at)
+    infrastructure: list[dict] | None = Field(
+        default=None, description="each failed attempt of the worker (admins only)")
 
 
 class RunOut(BaseModel):
@@ -66,23 +61,3 @@ class RunOut(BaseModel):
     created_at: datetime
     finished_at: datetime | None
     episodes: list[EpisodeOut] | None
-
-    @classmethod
-    def of(cls, run: Run) -> "RunOut":
-        counts = Counter(e.state for e in run.episodes)
-        finished = sum(counts[s] for s in EpisodeState.FINISHED)
-        released = run.kind != "sealed" or run.finished_at is not None
-        if run.finished_at is not None:
-            state = "done"
-        elif counts[EpisodeState.QUEUED] == len(run.episodes):
-            state = "queued"
-        else:
-            state = "running"
-        return cls(
-            id=run.id, cell=run.cell_id, version=run.version_id, kind=run.kind, seeds=run.seeds, state=state,
-            counts=dict(counts) if released else {"finished": finished, "total": len(run.episodes)},
-            finished=finished, total=len(run.episodes),
-            successes=sum(bool(e.success) for e in run.episodes) if released else None,
-            created_at=run.created_at, finished_at=run.finished_at,
-            episodes=[EpisodeOut.of(e) for e in run.episodes] if released else None,
-        )

@@ -7,6 +7,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from server.auth.service import Principal, get_in_scope
+from server.catalog import development
 from server.catalog.models import Cell
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.service import get_version
@@ -53,12 +54,14 @@ def _compact(seeds: list[int]) -> str:
     return ", ".join(map(str, seeds[:10])) + (" ..." if len(seeds) > 10 else "")
 
 
-def create_dev_run(session: Session, principal: Principal, version_id: int, seeds: str | list[int] | None) -> Run:
-    version = get_version(session, principal, version_id)
+def create_dev_run(session: Session, principal: Principal, version: int | str, seeds: str | list[int] | None) -> Run:
+    """Queue a development run of a version (its id or CELL@NUMBER), within the cell's budget."""
+    version = get_version(session, principal, version)
     cell = session.get(Cell, version.cell_id)
     if cell.frozen_version_id is not None:
         raise Conflict(f"cell {cell.id} is frozen; development runs are closed")
     chosen = parse_seeds(seeds, cell.dev_seeds)
+    development.reserve_episodes(session, cell.id, len(chosen))
     run = Run(cell_id=cell.id, version_id=version.id, kind="dev", seeds=chosen, created_by_key_id=principal.key_id)
     run.episodes = [Episode(seed=s) for s in chosen]
     session.add(run)

@@ -15,6 +15,7 @@
   function outcome(e) {
     if (e.state === "failed") return badge("infrastructure", "bad");
     if (e.state !== "done") return badge(e.state, e.state === "leased" ? "running" : "idle");
+    if (e.success === null || e.success === undefined) return badge("finished", "");  // not shown to this key
     return e.success ? badge("success", "good") : badge("failure", "bad");
   }
 

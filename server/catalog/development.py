@@ -1,0 +1,113 @@
+"""Bounded development, the one place for its rule: each cell's agents get a fixed number of development
+episodes and program versions (the paper's bounded development band; a budget of 0 episodes is its
+"verification loop removed" ablation), and at most QUEUE_CAP of a cell's development episodes wait in the
+queue at once, so that no agent fills the workers (the queue serves cells round-robin: runs/queue.py).
+
+Submitting a version and queueing a development run reserve what they use first, with the cell's row
+locked (`lock`), so concurrent requests cannot overshoot: nothing is stored that the budget does not
+cover. The budgets apply to every key, admins included; an admin sets them per cell (`configure`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from server.catalog.models import Cell
+from server.errors import Conflict, NotFound, TooMany
+from server.programs.models import ProgramVersion
+from server.runs.models import Episode, EpisodeState, Run
+
+QUEUE_CAP = 30  # development episodes of one cell waiting (queued, not yet started) at once
+MAX_BUDGET = 100_000
+
+
+@dataclass(frozen=True)
+class Allowance:
+    budget: int
+    used: int
+
+    @property
+    def left(self) -> int:
+        return max(self.budget - self.used, 0)
+
+
+@dataclass(frozen=True)
+class Development:
+    """What a cell's development may still use."""
+
+    episodes: Allowance
+    versions: Allowance
+    queued: int
+    queue_cap: int
+    feedback: bool
+
+
+def development(session: Session, cell: Cell) -> Development:
+    dev_episodes = (select(func.count(Episode.id)).join(Run, Episode.run_id == Run.id)
+                    .where(Run.cell_id == cell.id, Run.kind == "dev"))
+    versions = session.scalar(select(func.count(ProgramVersion.id)).where(ProgramVersion.cell_id == cell.id))
+    return Development(
+        episodes=Allowance(cell.dev_episode_budget, session.scalar(dev_episodes)),
+        versions=Allowance(cell.dev_version_budget, versions),
+        queued=session.scalar(dev_episodes.where(Episode.state == EpisodeState.QUEUED)),
+        queue_cap=QUEUE_CAP, feedback=cell.dev_feedback,
+    )
+
+
+def lock(session: Session, cell_id: str) -> Cell:
+    """The cell, fresh, its row locked until the transaction ends. A no-op update is the lock on both
+    databases: PostgreSQL locks the row; SQLite takes its write lock before this transaction reads."""
+    touched = session.execute(update(Cell).where(Cell.id == cell_id)
+                              .values(dev_episode_budget=Cell.dev_episode_budget)).rowcount
+    if touched != 1:
+        raise NotFound(f"cell {cell_id!r} not found")
+    return session.get(Cell, cell_id, populate_existing=True)
+
+
+def reserve_episodes(session: Session, cell_id: str, count: int) -> Cell:
+    """Lock the cell and make sure `count` more development episodes fit; raises 429 (409 if frozen)."""
+    cell = _open(session, cell_id)
+    state = development(session, cell)
+    if count > state.episodes.left:
+        raise TooMany(f"the development episode budget of cell {cell.id} is spent: {state.episodes.used} of "
+                      f"{state.episodes.budget} used, {count} more asked", budget="episodes",
+                      left=state.episodes.left)
+    if state.queued + count > state.queue_cap:
+        raise TooMany(f"cell {cell.id} has {state.queued} development episodes waiting and at most "
+                      f"{state.queue_cap} may wait at once: wait for some to finish", budget="queue",
+                      left=max(state.queue_cap - state.queued, 0))
+    return cell
+
+
+def reserve_version(session: Session, cell_id: str) -> Cell:
+    """Lock the cell and make sure one more program version fits; raises 429 (409 if frozen)."""
+    cell = _open(session, cell_id)
+    state = development(session, cell)
+    if state.versions.left < 1:
+        raise TooMany(f"the program version budget of cell {cell.id} is spent: {state.versions.used} of "
+                      f"{state.versions.budget} used", budget="versions", left=0)
+    return cell
+
+
+def _open(session: Session, cell_id: str) -> Cell:
+    cell = lock(session, cell_id)
+    if cell.frozen_version_id is not None:
+        raise Conflict(f"cell {cell.id} is frozen; development runs are closed and it takes no new versions")
+    return cell
+
+
+def configure(session: Session, cell_id: str, *, episodes: int | None = None, versions: int | None = None,
+              feedback: bool | None = None) -> Cell:
+    """An admin's settings for a cell's development (None leaves a setting as it is)."""
+    cell = lock(session, cell_id)
+    if episodes is not None:
+        cell.dev_episode_budget = episodes
+    if versions is not None:
+        cell.dev_version_budget = versions
+    if feedback is not None:
+        cell.dev_feedback = feedback
+    session.flush()
+    return cell

@@ -1,0 +1,108 @@
+"""What a caller may see of a run and its episodes: the one place for these rules. Every route, event
+stream, MCP tool (through the API) and dashboard page builds its view of a run with `visible_run` and of
+an episode with `visible_episode`.
+
+- A sealed run shows no per-episode outcome to anyone until its whole band is done; then everything.
+- The benchmark's success predicate of a development episode is shown to admins, and to a cell's agents
+  only where an admin turned development feedback on (`Cell.dev_feedback`, for ablations). Otherwise an
+  agent sees what its program did (how it ended, steps, calls, the trace, its printed output and its own
+  traceback) and nothing derived from the predicate: no success field, no success counts, and exit reasons
+  only from AGENT_EXIT_REASONS (a legacy "success" ending reads "ended").
+- Server internals are for admins: scene-camera videos, the simulator versions and jail profile, and the
+  text of infrastructure failures (worker names, hosts, tracebacks of trusted code). An agent is told only
+  that the worker failed.
+"""
+
+from __future__ import annotations
+
+from server.auth.service import Principal
+from server.catalog.models import Cell
+from server.runs.models import Episode, EpisodeState, Run
+from server.runs.schemas import EpisodeDetail, EpisodeOut, RunOut
+
+# How an episode may end, as the program's own doing or its budgets (the worker's classification).
+AGENT_EXIT_REASONS = frozenset({
+    "returned", "raised", "horizon", "wall_clock", "cpu_limit", "memory_limit", "output_limit", "crashed",
+    "jail_violation", "protocol_error", "refused", "infrastructure",
+})
+HIDDEN_EXIT = "ended"
+INFRASTRUCTURE_NOTE = "the worker failed (not the program) on every attempt; the episode was not run to its end"
+
+
+def released(run: Run) -> bool:
+    """Whether per-episode outcomes of this run may be shown at all."""
+    return run.kind != "sealed" or run.finished_at is not None
+
+
+def shows_success(principal: Principal, run: Run) -> bool:
+    """Whether the caller may see the benchmark's success predicate for this run's episodes."""
+    if run.kind == "sealed":
+        return released(run)
+    return shows_dev_success(principal, run.cell)
+
+
+def shows_dev_success(principal: Principal, cell: Cell) -> bool:
+    """Whether the caller may see development success in this cell (and figures made from it)."""
+    return principal.is_admin or bool(cell.dev_feedback)
+
+
+def agent_exit_reason(reason: str | None) -> str | None:
+    if reason is None or reason in AGENT_EXIT_REASONS or reason.startswith("budget:"):
+        return reason
+    return HIDDEN_EXIT
+
+
+def visible_episode(principal: Principal, run: Run, episode: Episode) -> EpisodeDetail:
+    """The episode as this caller may see it (the caller must already be allowed the run)."""
+    success, admin = shows_success(principal, run), principal.is_admin
+    exit_reason = episode.exit_reason if success else agent_exit_reason(episode.exit_reason)
+    error = episode.error
+    if episode.state == EpisodeState.FAILED and not admin:
+        error = INFRASTRUCTURE_NOTE
+    return EpisodeDetail(
+        id=episode.id, seed=episode.seed, state=episode.state, attempt=episode.attempt,
+        success=episode.success if success else None, exit_reason=exit_reason, steps=episode.steps,
+        sim_time=episode.sim_time, wall_time=episode.wall_time, calls=episode.calls, error=error,
+        infra_errors=len(episode.infra_errors or []), run=run.id, output=episode.output,
+        trace=episode.trace if success else _agent_trace(episode.trace),
+        environment=episode.environment if admin else None, timing=episode.timing,
+        video=episode.video if admin else None, finished_at=episode.finished_at,
+        infrastructure=[dict(e) for e in episode.infra_errors or []] if admin else None,
+    )
+
+
+def _agent_trace(trace: list | None) -> list | None:
+    if not trace:
+        return trace
+    return [{**entry, "ended": agent_exit_reason(entry["ended"])} if "ended" in entry else entry for entry in trace]
+
+
+def visible_run(principal: Principal, run: Run) -> RunOut:
+    """The run as this caller may see it: a sealed run that is not done holds only how many finished."""
+    counts: dict[str, int] = {}
+    for e in run.episodes:
+        counts[e.state] = counts.get(e.state, 0) + 1
+    finished = sum(counts.get(s, 0) for s in EpisodeState.FINISHED)
+    total = len(run.episodes)
+    if run.finished_at is not None:
+        state = "done"
+    elif counts.get(EpisodeState.QUEUED, 0) == total:
+        state = "queued"
+    else:
+        state = "running"
+    shown = released(run)
+    episodes = [visible_episode(principal, run, e) for e in run.episodes] if shown else None
+    return RunOut(
+        id=run.id, cell=run.cell_id, version=run.version_id, kind=run.kind, seeds=run.seeds, state=state,
+        counts=counts if shown else {"finished": finished, "total": total}, finished=finished, total=total,
+        successes=sum(bool(e.success) for e in run.episodes) if shows_success(principal, run) else None,
+        created_at=run.created_at, finished_at=run.finished_at,
+        episodes=[EpisodeOut(**e.model_dump(include=set(EpisodeOut.model_fields))) for e in episodes]
+        if episodes is not None else None,
+    )
+
+
+def visible_frame(principal: Principal, run: Run, episode: Episode, sha256: str) -> bool:
+    """Whether the caller may fetch this captured frame: one its program's trace lists (what the program
+    itself sensed), of a run whose outcomes are shown. Scene-camera videos are another matter (admins)."""
+    return released(run) and any(entry.get("frame") == sha256 for entry in episode.trace or [])
