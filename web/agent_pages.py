@@ -11,6 +11,7 @@ from fastapi.responses import RedirectResponse
 from server.agents import service as agents
 from server.agents.models import AgentSession
 from server.errors import Forbidden
+from server.params import MAX_INT, RowId
 from web.access import acting, page, signed_in
 from web.html import Safe, badge, definition, esc, form, link, number, page as html_page, section, table, when
 
@@ -49,7 +50,8 @@ def sessions_page(request: Request):
 @router.post("/cells/{cell_id}/agent-sessions")
 @page
 def start_session(cell_id: str, request: Request, model: Annotated[str, Form()],
-                  max_dev_episodes: Annotated[int, Form()] = 60, max_versions: Annotated[int, Form()] = 10):
+                  max_dev_episodes: Annotated[int, Form(ge=1, le=MAX_INT)] = 60,
+                  max_versions: Annotated[int, Form(ge=1, le=MAX_INT)] = 10):
     with acting(request) as (session, principal):
         if not principal.is_admin:
             raise Forbidden("starting an agent needs an admin key")
@@ -62,7 +64,7 @@ def start_session(cell_id: str, request: Request, model: Annotated[str, Form()],
 
 @router.get("/agent-sessions/{session_id}")
 @page
-def session_page(session_id: int, request: Request):
+def session_page(session_id: RowId, request: Request):
     with signed_in(request) as (session, principal):
         agent = agents.get(session, principal, session_id)
         facts = [("cell", link(f"/cells/{agent.cell_id}", agent.cell_id)), ("model", agent.model),
