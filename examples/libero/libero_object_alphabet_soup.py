@@ -1,0 +1,127 @@
+# cell: lp.object.0.stock.k0
+"""Pick the alphabet soup and place it in the basket (LIBERO-PRO object, task 0).
+
+Perception: each object's mask (sam3) back-projected through the depth into the robot base frame. A
+coarse fix from the scene camera, then a close look from straight above with the wrist camera gives
+the can's top (its highest points) and centre. The basket's rim is its highest points in the scene view.
+The program checks its own grasp from the jaw width (and tries again if the jaw closed on air), and its
+own outcome: after the release it looks again and retries if the can is not inside the basket's rim.
+"""
+
+import numpy as np
+
+PROVENANCE = {
+    "OBJECT": "the cell's intent: 'Pick the alphabet soup and place it in the basket.'",
+    "SCENE_CAMERA": "chosen: agentview sees the whole floor area in front of the robot",
+    "HAND_CAMERA": "chosen: robot0_eye_in_hand looks down the tool axis when the tool points down",
+    "DOWN": "chosen: the tool's z axis straight down, the jaw closing along the robot's y axis",
+    "TOP_BAND_M": "measured: from above, the can's lid points lie within 5 mm of the highest",
+    "GRASP_BELOW_TOP_M": "measured: the can stands about 7.5 cm tall; the tool point goes 4 cm below its top",
+    "MIN_GRASP_Z_M": "measured: the floor is at z = 0 here; the finger tips stay clear of it",
+    "HOVER_M": "chosen: the wrist camera looks from 15 cm above the can's top",
+    "CARRY_Z_M": "chosen: 30 cm up clears the basket (its rim is about 14 cm high)",
+    "RELEASE_ABOVE_RIM_M": "chosen: the can's bottom 4 cm above the basket's rim when the jaw opens",
+    "HOLDING_MIN_WIDTH_M": "measured: the jaw closes to 0.002 m on air and about 0.06 m across the can",
+    "OPEN_M": "measured: the jaw opens to 0.08 m",
+    "CAN_HEIGHT_M": "measured: the can's top is 7.5 cm above the floor it stands on (development seeds)",
+    "INSIDE_MARGIN_M": "chosen: the can's centre at least 2 cm inside the rim's extent counts as in the basket",
+}
+
+OBJECT = "alphabet soup"
+CONTAINER = "basket"
+SCENE_CAMERA = "agentview"
+HAND_CAMERA = "robot0_eye_in_hand"
+DOWN = [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]]
+TOP_BAND_M = 0.005
+GRASP_BELOW_TOP_M = 0.04
+MIN_GRASP_Z_M = 0.02
+HOVER_M = 0.15
+CARRY_Z_M = 0.30
+RELEASE_ABOVE_RIM_M = 0.04
+HOLDING_MIN_WIDTH_M = 0.01
+OPEN_M = 0.08
+CAN_HEIGHT_M = 0.075
+INSIDE_MARGIN_M = 0.02
+ATTEMPTS = 3
+
+
+def points_of(api, camera, phrase):
+    """The visible surface of `phrase` in `camera` as 3-D points in the robot base frame (None if unseen)."""
+    frame = api.capture(camera)
+    found = api.sam3(phrase)
+    if not found:
+        return None
+    rows, cols = np.nonzero(found[0]["mask"])
+    depth, K, T = frame["depth"], frame["K"], frame["T_base_cam"]
+    z = depth[rows, cols]
+    keep = (z > 0) & (z < 5)
+    rows, cols, z = rows[keep], cols[keep], z[keep]
+    cam = np.stack([(cols - K[0, 2]) / K[0, 0] * z, (rows - K[1, 2]) / K[1, 1] * z, z, np.ones_like(z)], axis=1)
+    return (cam @ np.asarray(T).T)[:, :3]
+
+
+def top_of(points):
+    """Centre (x, y) of the highest band of points, and the height of that band."""
+    top = points[points[:, 2] > points[:, 2].max() - TOP_BAND_M]
+    return top[:, :2].mean(axis=0), float(points[:, 2].max())
+
+
+def locate_object(api):
+    points = points_of(api, SCENE_CAMERA, OBJECT)
+    if points is None:
+        raise RuntimeError(f"no {OBJECT} in the {SCENE_CAMERA} view")
+    centre, top = top_of(points)
+    api.move([centre[0], centre[1], top + HOVER_M], DOWN)
+    close = points_of(api, HAND_CAMERA, OBJECT)
+    if close is not None and len(close) > 50:
+        centre, top = top_of(close)
+    api.log(OBJECT, "top at", np.round([centre[0], centre[1], top], 3))
+    return centre, top
+
+
+def locate_container(api):
+    points = points_of(api, SCENE_CAMERA, CONTAINER)
+    if points is None:
+        raise RuntimeError(f"no {CONTAINER} in the {SCENE_CAMERA} view")
+    rim = points[points[:, 2] > points[:, 2].max() - 0.02]
+    low, high = rim[:, :2].min(axis=0), rim[:, :2].max(axis=0)
+    return (low + high) / 2, float(points[:, 2].max()), low, high
+
+
+def grasp(api):
+    api.grip(OPEN_M)
+    here = api.eef()["pos"]
+    api.move([here[0], here[1], CARRY_Z_M], DOWN)
+    centre, top = locate_object(api)
+    grasp_z = max(top - GRASP_BELOW_TOP_M, MIN_GRASP_Z_M)
+    api.move([centre[0], centre[1], grasp_z], DOWN)
+    width = api.grip(0.0)
+    api.log("jaw closed to", round(width, 4))
+    return width > HOLDING_MIN_WIDTH_M, top - grasp_z
+
+
+def run(api):
+    basket, rim_z, low, high = locate_container(api)
+    api.log(CONTAINER, "centre", np.round(basket, 3), "rim at", round(rim_z, 3))
+    for attempt in range(ATTEMPTS):
+        holding, above_grip = grasp(api)
+        here = api.eef()["pos"]
+        api.move([here[0], here[1], CARRY_Z_M], DOWN)
+        if not holding or api.gripper()["width"] < HOLDING_MIN_WIDTH_M:
+            api.log("nothing in the jaw; again")
+            continue
+        release_z = rim_z + RELEASE_ABOVE_RIM_M + (CAN_HEIGHT_M - above_grip)
+        api.move([basket[0], basket[1], CARRY_Z_M], DOWN)
+        api.move([basket[0], basket[1], max(release_z, CARRY_Z_M - 0.1)], DOWN)
+        api.grip(OPEN_M)
+        api.move([basket[0], basket[1], CARRY_Z_M], DOWN)
+        seen = points_of(api, SCENE_CAMERA, OBJECT)
+        if seen is not None:
+            centre = seen.mean(axis=0)[:2]
+            inside = np.all(centre > low + INSIDE_MARGIN_M) and np.all(centre < high - INSIDE_MARGIN_M)
+            api.log("after release the", OBJECT, "is at", np.round(centre, 3), "inside" if inside else "outside")
+            if inside:
+                return
+        else:
+            api.log(f"the {OBJECT} is out of sight: in the basket")
+            return
