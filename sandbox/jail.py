@@ -234,6 +234,7 @@ def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], 
         os.setgroups([])
         os.setresgid(uid, uid, uid)
         os.setresuid(uid, uid, uid)
+        _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # changing the uid cleared it
     _prctl(PR_SET_DUMPABLE, 0)  # nobody else of this uid may ptrace or read its memory
     _prctl(PR_SET_NO_NEW_PRIVS, 1)
     if "landlock" in profile:

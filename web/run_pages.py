@@ -168,7 +168,7 @@ def episode_page(run_id: RowId, seed: Seed, request: Request):
         if e.video:
             media = Safe(f'<figure class="video"><video id="episode-video" controls muted playsinline preload="auto" '
                          f'width="320" height="320" src="/runs/{run.id}/episodes/{e.seed}/video.webm"></video>'
-                         f'<figcaption>scene camera, {esc(_scene_camera(cell.task.suite.backend))}, '
+                         f'<figcaption>scene camera, {esc(_scene_camera(e))}, '
                          f'plays at the episode\'s own pace</figcaption></figure>')
         elif finished and principal.is_admin:
             media = Safe('<p class="muted">No video was recorded for this episode.</p>')
@@ -207,13 +207,9 @@ def number_text(v) -> str:
     return "-" if v is None else str(v)
 
 
-def _scene_camera(backend: str) -> str:
-    from worker.backends import descriptor
-
-    try:
-        return descriptor(backend).scene_camera
-    except (KeyError, ValueError):
-        return "?"
+def _scene_camera(episode) -> str:
+    """The camera the worker recorded the episode's video from (it says so in the result)."""
+    return str((episode.environment or {}).get("video_camera") or "?")
 
 
 def _frames(run: Run, e, trace: list[dict]) -> Safe:

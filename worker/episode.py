@@ -98,7 +98,8 @@ class EpisodeRunner:
                 exit_reason, error, output = self._run_program(spec, session)
             if recorder is not None:
                 recorder.finish()
-            environment = {"versions": backend.versions(), "jail": self.zygote.profile}
+            environment = {"versions": backend.versions(), "jail": self.zygote.profile,
+                           "video_camera": backend.descriptor.scene_camera if recorder is not None else None}
         finally:
             backend.close()
         video_sha256 = recorder.store(self.media, session.trace) if recorder is not None else None

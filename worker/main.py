@@ -128,6 +128,8 @@ class WorkerLoop:
             except Shutdown:
                 queue.release(self.factory, job)
                 log.info("episode %s handed back on shutdown", job.episode_id)
+            except Exception:  # a worker outlives any episode; the lease makes the episode someone else's
+                log.exception("episode %s could not be recorded", job.episode_id)
             finally:
                 self.busy, self.job = False, None
 
