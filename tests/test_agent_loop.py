@@ -208,11 +208,14 @@ def test_an_admin_starts_an_agent_from_the_dashboard(server):
 
 def test_a_campaign_develops_cells_seals_them_and_prints_the_leaderboard(server):
     result = encore("campaign", "--suite", "metaworld", "--tasks", "mw.pick-place", "--axes", "stock",
-                    "--arms", "k0,k3", "--model", "claude-sonnet-4-5-test", "--concurrency", "2", "--json", env=server)
+                    "--arms", "k0,k3", "--model", "claude-sonnet-4-5-test", "--concurrency", "2", "--dev-episodes", "40",
+                    "--dev-versions", "5", "--json", env=server)
     board = json.loads(result.stdout)
     rows = {c["cell"]: c for c in board["cells"]}
     for cell in ("mw.pick-place.stock.k0", "mw.pick-place.stock.k3"):
         assert rows[cell]["sealed_state"] == "released" and rows[cell]["episodes"] == 50
         assert rows[cell]["output_tokens"] == 8 * OUTPUT_TOKENS
     assert "developing 2 cells, 2 at a time" in result.stderr and "sealing 2 frozen cells" in result.stderr
+    budget = api(server, "/cells/mw.pick-place.stock.k3").json()["development"]  # the campaign's budget, per cell
+    assert budget["episodes"]["budget"] == 40 and budget["versions"]["budget"] == 5 and budget["episodes"]["used"] == 3
     assert any(p["arm"] == "k0" and p["versus"] == "k3" for p in board["paired"])

@@ -304,6 +304,7 @@ def test_a_version_is_named_cell_at_number_everywhere(client, keys):
     assert version["ref"] == f"{PICK_PLACE_CELL}@1" and version["number"] == 1 and version["id"] == 3
     run = dev_run(client, keys["agent"], f"{PICK_PLACE_CELL}@1", "51")
     assert run.status_code == 202 and run.json()["version"] == version["id"]
+    assert run.json()["version_ref"] == f"{PICK_PLACE_CELL}@1"
     assert client.get(f"{API}/versions/{PICK_PLACE_CELL}@1", headers=auth(keys["agent"])).json()["id"] == 3
     assert client.get(f"{API}/versions/3", headers=auth(keys["agent"])).json()["ref"] == f"{PICK_PLACE_CELL}@1"
     missing = client.get(f"{API}/versions/{PICK_PLACE_CELL}@2", headers=auth(keys["agent"]))

@@ -265,7 +265,7 @@ def _print_run(run: dict, as_json: bool) -> None:
         return
     successes = "" if run["successes"] is None else f", {run['successes']} successes"
     sealed = ", outcomes sealed until the band completes" if run["episodes"] is None else ""
-    print(f"run {run['id']}: {run['kind']} run of version {run['version']} on {run['cell']}, {run['state']}, "
+    print(f"run {run['id']}: {run['kind']} run of {run['version_ref']}, {run['state']}, "
           f"{run['finished']}/{run['total']} finished{successes}{sealed}")
     if run["episodes"]:
         shown = any(e["success"] is not None for e in run["episodes"])

@@ -43,6 +43,7 @@ class Run(Base):
         back_populates="run", order_by="Episode.seed", lazy="selectin"
     )
     cell: Mapped["Cell"] = relationship()  # noqa: F821  (whose development feedback decides what agents see)
+    version: Mapped["ProgramVersion"] = relationship()  # noqa: F821
 
 
 class Episode(Base):

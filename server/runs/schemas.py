@@ -50,7 +50,8 @@ class EpisodeDetail(EpisodeOut):
 class RunOut(BaseModel):
     id: int
     cell: str
-    version: int
+    version: int = Field(description="the version's id")
+    version_ref: str = Field(description="the version as CELL@NUMBER")
     kind: str
     seeds: list[int]
     state: str  # queued | running | done

@@ -93,7 +93,8 @@ def visible_run(principal: Principal, run: Run) -> RunOut:
     shown = released(run)
     episodes = [visible_episode(principal, run, e) for e in run.episodes] if shown else None
     return RunOut(
-        id=run.id, cell=run.cell_id, version=run.version_id, kind=run.kind, seeds=run.seeds, state=state,
+        id=run.id, cell=run.cell_id, version=run.version_id, version_ref=f"{run.cell_id}@{run.version.number}",
+        kind=run.kind, seeds=run.seeds, state=state,
         counts=counts if shown else {"finished": finished, "total": total}, finished=finished, total=total,
         successes=sum(bool(e.success) for e in run.episodes) if shows_success(principal, run) else None,
         created_at=run.created_at, finished_at=run.finished_at,
