@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import worker  # noqa: E402,F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco  # noqa: E402
 from server.catalog.builtin import TASKS  # noqa: E402
-from worker.backends import make_backend  # noqa: E402
+from worker.backends import available, make_backend  # noqa: E402
 from worker.demos.record import backend_of  # noqa: E402
 from worker.perception import deproject  # noqa: E402
 
@@ -73,7 +73,7 @@ def errors_for(backend, cam: str) -> list[float]:
 def main() -> None:
     print(f"{'task':<24} {'camera':<20} {'pixels':>6} {'median mm':>10} {'p95 mm':>8} {'<= 2 mm':>8} {'max mm':>8}")
     everything = []
-    for task in TASKS:
+    for task in [t for t in TASKS if backend_of(t) in available()]:  # this environment's (LIBERO's: .venv-libero)
         backend = make_backend(backend_of(task), task.env_name, SEED, horizon=10, cameras=task.cameras, scene={})
         try:
             for cam in task.cameras:

@@ -17,6 +17,8 @@ from server.database import transaction
 from server.programs.service import submit
 from server.runs.models import Run
 from server.runs.service import create_dev_run
+from worker.backends import available
+from worker.demos.record import backend_of
 
 PARTS = ("setup", "physics", "rendering", "program", "video", "harness")
 PROBE_SEEDS = "51-55"
@@ -42,7 +44,7 @@ def split(episodes) -> str:
 def probe_costs(sessions) -> None:
     with transaction(sessions) as session:
         runs = {}
-        for task in builtin.TASKS:
+        for task in [t for t in builtin.TASKS if backend_of(t) in available()]:  # LIBERO's: bench/libero.py
             source = PROBE.replace("CAMERA", repr(task.cameras[0]))
             version, _ = submit(session, ADMIN, builtin.cell_id(task.id, "stock", "k0"), source)
             runs[task.id] = create_dev_run(session, ADMIN, version.id, PROBE_SEEDS).id

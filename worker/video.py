@@ -66,7 +66,8 @@ class Recorder:
     def __init__(self, backend: Backend, size: int = VIDEO_SIZE):
         self.backend, self.size = backend, size
         self.camera = backend.descriptor.scene_camera
-        self.every = max(1, round(FRAME_INTERVAL_S / backend.control_period))
+        interval = backend.descriptor.video_interval_s or FRAME_INTERVAL_S  # a heavy scene may ask for fewer
+        self.every = max(1, round(interval / backend.control_period))
         self.fps = 1.0 / (self.every * backend.control_period)
         self.frames: list[np.ndarray] = []
         self.captures: list[tuple[int, np.ndarray]] = []  # (trace index, rgb)

@@ -27,6 +27,7 @@ class Descriptor:
     jaw_open_m: float | None = None  # where the file's finger joints measure closure, not opening
     task_demo_cameras: dict[str, tuple[str, ...]] = field(default_factory=dict)  # by env_name, where a task has more
     packages: tuple[str, ...] = ()  # whose versions change results (recorded with each result)
+    video_interval_s: float | None = None  # simulated seconds between episode-video frames (None: video's default)
 
     def backend_class(self):
         return _load(self.implementation)
