@@ -115,7 +115,16 @@ def program_traceback(exc: BaseException, filename: str = PROGRAM_FILENAME) -> s
     frames = [f for f in tb.stack if f.filename == filename]
     tb.stack = traceback.StackSummary.from_list(
         [(f.filename, f.lineno, f.name, linecache.getline(filename, f.lineno).strip()) for f in frames])
-    return "".join(tb.format())
+    return redact_paths("".join(tb.format()))
+
+
+def redact_paths(text: str) -> str:
+    """Messages of library errors name files (`cannot import name x from y (/path/...)`): where the
+    interpreter and this project live is none of the program's business."""
+    project = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    for prefix in sorted({sys.prefix, sys.base_prefix, sys.exec_prefix, project}, key=len, reverse=True):
+        text = text.replace(prefix, "<...>")
+    return text
 
 
 def main(down_fd: int, up_fd: int, frames_fd: int) -> None:

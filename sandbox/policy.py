@@ -36,7 +36,23 @@ def preload(analysis: bool = False) -> list[str]:
                 raise
             continue
         loaded.append(name)
+    if analysis and "matplotlib.pyplot" in loaded:
+        _draw_once()
     return loaded
+
+
+def _draw_once() -> None:
+    """Plot and save a figure, so that what matplotlib imports only when it first draws (Pillow's
+    plugins, font handling) is imported before the jail, where those packages cannot be read."""
+    import io
+
+    import matplotlib.pyplot as pyplot
+
+    figure = pyplot.figure()
+    pyplot.plot([0, 1], [0, 1])
+    pyplot.title("warm-up")
+    figure.savefig(io.BytesIO(), format="png", dpi=20)
+    pyplot.close("all")
 
 
 def package_dirs(modules: list[str]) -> list[str]:

@@ -41,14 +41,15 @@ def test_analysis_reads_the_packs_and_returns_output_and_images(analyse):
     assert base64.b64decode(result["images"][1]["png_base64"])[:4] == b"\x89PNG"
 
 
+HIDDEN = ("FileNotFoundError", "PermissionError")  # not in the child's root (mountns), or refused by Landlock
 ESCAPES = [
     ("open('pack_0/pack.json', 'w').write('{}')", "jail_violation", None),
-    ("open('/etc/passwd').read()", "raised", "PermissionError"),
-    ("import os\nos.listdir('/work')", "raised", "PermissionError"),
+    ("open('/etc/passwd').read()", "raised", HIDDEN),
+    ("import os\nos.listdir('/work')", "raised", HIDDEN),
     ("import socket\nsocket.socket()", "jail_violation", None),
     ("import os\nos.fork()", "jail_violation", None),
     ("while True:\n    pass", "wall_clock", None),
-    ("1/0", "raised", "ZeroDivisionError"),
+    ("1/0", "raised", ("ZeroDivisionError",)),
 ]
 
 
@@ -60,7 +61,7 @@ def test_analysis_is_jailed_and_scoped(analyse, keys, monkeypatch):
         result = analyse(code).json()
         assert result["exit_reason"] == exit_reason, (code, result)
         if shown:
-            assert shown in (result["error"] or ""), code
+            assert any(word in (result["error"] or "") for word in shown), code
         ok = analyse("import json\nprint(len(json.load(open('pack_0/pack.json'))['keyframes']) > 0)").json()
         assert ok["output"] == "True\n"  # the next run is unaffected
     assert analyse("print(1)", key=keys["other"]).status_code == 404
