@@ -80,11 +80,12 @@ def test_a_running_child_is_confined(runner):
     """Read the child's own /proc entry while it runs: seccomp, no new privileges, its own uid, session,
     PID namespace (where it is pid 1) and mount namespace."""
     seen = {}
+    zygote = runner.zygote.ensure_running().process.pid
 
     def watch():
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and seen.get("Seccomp") != "2":
-            for pid in descendants_of(runner.zygote.process.pid):
+            for pid in descendants_of(zygote):
                 status = status_of(pid)
                 if status.get("Seccomp") == "2":
                     seen.update(status, pid=pid, sid=os.getsid(pid), pgid=os.getpgid(pid),
