@@ -16,8 +16,8 @@ sys.path.insert(0, str(ROOT))
 
 from server.auth.service import Principal  # noqa: E402
 from server.catalog.service import sync_builtin  # noqa: E402
-from server.database import make_engine, make_sessionmaker, transaction, upgrade  # noqa: E402
-from server.runs.models import Run  # noqa: E402
+from core.database import make_engine, make_sessionmaker, transaction, upgrade  # noqa: E402
+from core.models.runs import Run  # noqa: E402
 
 ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
 

@@ -13,10 +13,10 @@ import uuid
 
 from _service import ADMIN, ROOT, deployment, wait_for
 
-from server.database import make_engine, make_sessionmaker, transaction, upgrade
+from core.database import make_engine, make_sessionmaker, transaction, upgrade
 from server.catalog.service import sync_builtin
 from server.programs.service import freeze, submit
-from server.runs import queue
+from core import queue
 from server.runs.service import create_dev_run, create_sealed_run
 
 EXAMPLE = ROOT / "examples" / "metaworld_pick_place.py"

@@ -21,7 +21,7 @@ import worker  # noqa: E402,F401  (sets MUJOCO_GL before mujoco is imported)
 import mujoco  # noqa: E402
 from server.catalog.builtin import TASKS  # noqa: E402
 from worker.backends import available, make_backend  # noqa: E402
-from worker.demos.record import backend_of  # noqa: E402
+from server.catalog.builtin import backend_of  # noqa: E402
 from worker.perception import deproject  # noqa: E402
 
 GRID = np.linspace(8, 248, 16)

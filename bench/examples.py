@@ -13,12 +13,12 @@ import time
 from _service import ADMIN, ROOT, deployment, wait_for
 
 from server.catalog import builtin
-from server.database import transaction
+from core.database import transaction
 from server.programs.service import submit
-from server.runs.models import Run
+from core.models.runs import Run
 from server.runs.service import create_dev_run
 from worker.backends import available
-from worker.demos.record import backend_of
+from server.catalog.builtin import backend_of
 
 PARTS = ("setup", "physics", "rendering", "program", "video", "harness")
 PROBE_SEEDS = "51-55"

@@ -20,9 +20,9 @@ from _service import ADMIN, ROOT, deployment, wait_for
 sys.path[:] = [p for p in sys.path if p != str(ROOT / "bench")]  # this file's name would hide the libero package
 
 from server.catalog import builtin
-from server.database import transaction
+from core.database import transaction
 from server.programs.service import freeze, submit
-from server.runs.models import Run
+from core.models.runs import Run
 from server.runs.service import create_dev_run, create_sealed_run
 
 PARTS = ("setup", "physics", "rendering", "program", "video", "harness")

@@ -18,7 +18,8 @@ import h5py
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from worker.demos.record import backend_of, record, task_by_id  # noqa: E402
+from server.catalog.builtin import backend_of, task_by_id  # noqa: E402
+from worker.demos.record import record  # noqa: E402
 from worker.distill.pack import build_variants  # noqa: E402
 from worker.distill.reader import read  # noqa: E402
 from worker.distill.render import StateRenderer, needs_replay  # noqa: E402
@@ -59,7 +60,7 @@ def main() -> None:
             with_images = Path(tmp) / f"{task_id}.hdf5"
             states_obs, states_only = Path(tmp) / f"{task_id}-obs.hdf5", Path(tmp) / f"{task_id}-states.hdf5"
             try:
-                episodes = record(task_id, 3, with_images)
+                episodes = record(task_by_id(task_id), 3, with_images, backend=backend_of(task_by_id(task_id)))
             except (ValueError, RuntimeError) as exc:
                 print(f"{task_id:<16} cannot record demonstrations here: {exc}")
                 continue

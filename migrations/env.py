@@ -1,8 +1,8 @@
 from alembic import context
 from sqlalchemy import pool
 
-from server.database import make_engine
-from server.models import Base
+from core.database import make_engine
+from core.models import Base
 
 target_metadata = Base.metadata
 

@@ -46,8 +46,7 @@ def _draw_once() -> None:
     plugins, font handling) is imported before the jail, where those packages cannot be read."""
     import io
 
-    import matplotlib.pyplot as pyplot
-
+    pyplot = importlib.import_module("matplotlib.pyplot")  # preloaded: this only looks it up
     figure = pyplot.figure()
     pyplot.plot([0, 1], [0, 1])
     pyplot.title("warm-up")

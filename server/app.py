@@ -12,8 +12,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.agents.endpoints import router as agents_router
 from server.auth.endpoints import router as keys_router
 from server.catalog.endpoints import router as catalog_router
-from server.config import Settings
-from server.database import make_engine, make_sessionmaker
+from core.config import Settings
+from core.database import make_engine, make_sessionmaker
 from server import error_handlers
 from server import openapi
 from server.errors import DomainError

@@ -16,8 +16,8 @@ from sqlalchemy import text
 from server.app import create_app
 from server.auth.service import create_key
 from server.catalog.service import sync_builtin
-from server.config import Settings
-from server.database import Base, make_engine, make_sessionmaker, transaction, upgrade
+from core.config import Settings
+from core.database import Base, make_engine, make_sessionmaker, transaction, upgrade
 
 POSTGRES_URL = os.environ.get("ENCORE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -154,10 +154,11 @@ def episode_spec(source: str, seed: int = 51, **budgets):
 @pytest.fixture(scope="session")
 def pick_place_demos(tmp_path_factory) -> Path:
     """Three scripted demonstrations of Meta-World pick-place, with images (small ones, for speed)."""
+    from server.catalog.builtin import task_by_id
     from worker.demos.record import record
 
     path = tmp_path_factory.mktemp("demos") / "pick_place.hdf5"
-    record("mw.pick-place", 3, path, image_size=64)
+    record(task_by_id("mw.pick-place"), 3, path, backend="metaworld", image_size=64)
     return path
 
 

@@ -3,8 +3,8 @@
 import pytest
 from sqlalchemy import func, select
 
-from server.programs.models import ProgramVersion
-from server.runs.models import Episode, Run
+from core.models.programs import ProgramVersion
+from core.models.runs import Episode, Run
 from tests.conftest import PICK_PLACE_CELL, auth
 
 API = "/api/v1"
@@ -72,7 +72,7 @@ def test_keys_need_an_admin(client, keys):
     ({"role": "root", "cells": []}, 422, "role must be"),
 ])
 def test_bad_key_requests(client, keys, sessions, body, status, message):
-    from server.auth.models import ApiKey
+    from core.models.auth import ApiKey
 
     before = count(sessions, ApiKey)
     response = client.post(f"{API}/keys", json=body, headers=auth(keys["admin"]))

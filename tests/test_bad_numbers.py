@@ -12,7 +12,7 @@ from fastapi.testclient import TestClient
 
 from server.app import create_app
 from server.dependencies import SessionDep
-from server.runs.models import Run
+from core.models.runs import Run
 from tests.conftest import PICK_PLACE_CELL, auth
 
 BAD = [2**63, -1, 2**70]

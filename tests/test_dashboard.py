@@ -12,11 +12,11 @@ from datetime import datetime, timezone
 import numpy as np
 import pytest
 
-from server.agents.models import AgentSession
-from server.auth.models import ApiKey
-from server.blobs import BlobStore
-from server.database import transaction
-from server.runs import queue
+from core.models.agents import AgentSession
+from core.models.auth import ApiKey
+from core.blobs import BlobStore
+from core.database import transaction
+from core import queue
 from tests.conftest import PICK_PLACE_CELL, auth
 from tests.test_sealing import fill, get_routes
 from worker import video

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from sqlalchemy import select
 
-from server.database import make_engine, make_sessionmaker
-from server.runs.models import Episode, Run
+from core.database import make_engine, make_sessionmaker
+from core.models.runs import Episode, Run
 from tests.conftest import PICK_PLACE_CELL
 from tests.live import LiveServer, encore
 from tests.test_escapes import children_of

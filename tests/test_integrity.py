@@ -13,6 +13,7 @@ import os
 import textwrap
 import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import metaworld
@@ -64,7 +65,7 @@ def test_exiting_with_any_status_is_the_programs_crash(runner, code):
 
 
 def test_exit_71_through_the_worker_is_recorded_once_and_not_retried(client, keys, settings, sessions):
-    from server.runs import queue
+    from core import queue
     from tests.conftest import PICK_PLACE_CELL, auth
     from worker.main import WorkerLoop
 
@@ -198,7 +199,10 @@ print('self', LIBC.prlimit(0, 0, None, limit), limit[0] > 1)
 """
 
 
-def test_a_program_cannot_reach_another_running_program(runner):
+@contextmanager
+def victim_episode():
+    """Another worker's episode, running while the test attacks it: yields (its program's pid, a dict
+    that holds its result once the block is left, and a reading of its CPU limit before the attack)."""
     victim_runner = EpisodeRunner()
     victim_zygote = victim_runner.zygote.ensure_running().process.pid  # started here, not in the thread
     outcome = {}
@@ -207,12 +211,19 @@ def test_a_program_cannot_reach_another_running_program(runner):
             episode_spec("import time\n\ndef run(api):\n    time.sleep(4)\n    print('victim done')\n"))))
         victim.start()
         pid = _program_pid(victim_zygote)
-        before = _cpu_limit(pid)
-        attack = runner.run(episode_spec(program(ATTACK.format(pid=pid))))
-        after = _cpu_limit(pid)
+        outcome["limit_before"] = _cpu_limit(pid)
+        yield pid, outcome
+        outcome["limit_after"] = _cpu_limit(pid)
         victim.join()
     finally:
         victim_runner.close()
+    assert outcome["limit_before"] == outcome["limit_after"]
+    assert outcome["result"].exit_reason == "returned" and outcome["result"].output == "victim done\n"
+
+
+def test_a_program_cannot_reach_another_running_program(runner):
+    with victim_episode() as (pid, _):
+        attack = runner.run(episode_spec(program(ATTACK.format(pid=pid))))
     assert attack.exit_reason == "returned", (attack.error, attack.output)
     lines = dict(line.split(" ", 1) for line in attack.output.splitlines())
     assert lines["prlimit"] == "-1 1" and lines["robust"] == "-1 1"  # EPERM: not the caller itself
@@ -220,8 +231,6 @@ def test_a_program_cannot_reach_another_running_program(runner):
     assert lines["self"] == "0 True"  # its own limits stay readable
     own = {1} if "pidns" in runner.profile else set()
     assert set(json.loads(lines["affinity"])) <= own  # no other process can be enumerated
-    assert before == after
-    assert outcome["result"].exit_reason == "returned" and outcome["result"].output == "victim done\n"
     assert_storable_and_next_runs(runner, attack)
 
 
@@ -337,23 +346,9 @@ def test_analysis_images_are_limited_by_the_trusted_side(analysis_zygote, worksp
 
 def test_analysis_code_cannot_reach_a_running_program(analysis_zygote, workspace):
     """An agent's analysis run aims the same calls at another cell's running episode."""
-    victim_runner = EpisodeRunner()
-    victim_zygote = victim_runner.zygote.ensure_running().process.pid
-    outcome = {}
-    try:
-        victim = threading.Thread(target=lambda: outcome.update(result=victim_runner.run(
-            episode_spec("import time\n\ndef run(api):\n    time.sleep(4)\n    print('victim done')\n"))))
-        victim.start()
-        pid = _program_pid(victim_zygote)
-        before = _cpu_limit(pid)
+    with victim_episode() as (pid, _):
         code = "import ctypes as C\nLIBC = C.CDLL(None, use_errno=True)\n" + ATTACK.format(pid=pid)
         attack = analysis.run(analysis_zygote, code, workspace, wall_seconds=30)
-        after = _cpu_limit(pid)
-        victim.join()
-    finally:
-        victim_runner.close()
     assert attack.exit_reason == "returned", (attack.error, attack.output)
     lines = dict(line.split(" ", 1) for line in attack.output.splitlines())
     assert lines["prlimit"] == "-1 1" and lines["setown"] == "-1 1"
-    assert before == after
-    assert outcome["result"].exit_reason == "returned" and outcome["result"].output == "victim done\n"

@@ -7,7 +7,7 @@ from alembic.autogenerate import compare_metadata
 from alembic.migration import MigrationContext
 from sqlalchemy import inspect
 
-from server.database import Base, downgrade, make_engine, upgrade
+from core.database import Base, downgrade, make_engine, upgrade
 from tests.conftest import PG_SKIP, create_postgres_schema, drop_postgres_schema
 
 

@@ -8,7 +8,7 @@ import zipfile
 import pytest
 from sqlalchemy import func, select
 
-from server.packs.models import Demonstration, Pack
+from core.models.packs import Demonstration, Pack
 from tests.conftest import PICK_PLACE_CELL, auth
 
 API = "/api/v1"

@@ -15,12 +15,12 @@ from sqlalchemy import func, select
 
 from server.agents import service as agents
 from server.agents.tools import CellTools
-from server.blobs import FRAME_SUFFIX, FRAMES, BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from server.catalog import development
-from server.database import transaction
-from server.programs.models import ProgramVersion
-from server.runs import queue
-from server.runs.models import Episode, Run
+from core.database import transaction
+from core.models.programs import ProgramVersion
+from core import queue
+from core.models.runs import Episode, Run
 from tests.conftest import PICK_PLACE_CELL, auth
 
 API = "/api/v1"

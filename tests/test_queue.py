@@ -6,10 +6,10 @@ from datetime import timedelta
 from sqlalchemy import select, update
 
 from server.auth.service import Principal
-from server.database import transaction, utcnow
+from core.database import transaction, utcnow
 from server.programs.service import submit
-from server.runs import queue
-from server.runs.models import Episode, EpisodeState, Run
+from core import queue
+from core.models.runs import Episode, EpisodeState, Run
 from server.runs.service import create_dev_run
 from tests.conftest import PICK_PLACE_CELL
 

@@ -14,8 +14,8 @@ import uvicorn
 from sqlalchemy import func, select
 
 from server.app import create_app
-from server.catalog.models import Cell
-from server.runs.models import Run
+from core.models.catalog import Cell
+from core.models.runs import Run
 from tests.conftest import PICK_PLACE_CELL, auth
 from tests.live import free_port
 
@@ -33,7 +33,7 @@ def live_url(settings, sessions):
     while not server.started:
         assert time.monotonic() < deadline and thread.is_alive(), "the test server did not start"
         time.sleep(0.05)
-    yield f"http://127.0.0.1:{server.config.port}"
+    yield f"http://127.0.0.1:{core.config.port}"
     server.should_exit = True
     thread.join(10)
 
@@ -111,8 +111,8 @@ def test_the_database_itself_refuses_a_second_sealed_run(sessions, keys):
     """Not a check-then-insert: even a writer that skips the service's check cannot add one."""
     from sqlalchemy.exc import IntegrityError
 
-    from server.database import transaction
-    from server.programs.models import ProgramVersion
+    from core.database import transaction
+    from core.models.programs import ProgramVersion
 
     with transaction(sessions) as session:
         version = ProgramVersion(cell_id=PICK_PLACE_CELL, number=1, sha256="0" * 64, source="", size=0, check={})

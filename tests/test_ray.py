@@ -9,9 +9,9 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed")
 
-from server.database import transaction  # noqa: E402
+from core.database import transaction  # noqa: E402
 from server.programs.service import submit  # noqa: E402
-from server.runs.models import EpisodeState, Run  # noqa: E402
+from core.models.runs import EpisodeState, Run  # noqa: E402
 from server.runs.service import create_dev_run  # noqa: E402
 from tests.conftest import PICK_PLACE_CELL  # noqa: E402
 from tests.test_queue import ADMIN  # noqa: E402

@@ -14,14 +14,20 @@ import h5py
 import numpy as np
 import pytest
 
+from server.catalog.builtin import backend_of, task_by_id
+from worker.backends import descriptor
 from worker.demos import hdf5
-from worker.demos.record import DEMO_SEEDS_FROM, backend_of, demo_cameras, record, task_by_id
+from worker.demos.record import DEMO_SEEDS_FROM, record
 from worker.demos.robosuite_scripted import demonstrate
 from worker.distill.pack import build
 from worker.distill.reader import read
 from worker.distill.render import StateRenderer
 
 IMAGE_SIZE = 48
+
+
+def demo_cameras(task) -> list[str]:
+    return descriptor(backend_of(task)).cameras_for_demos(task.env_name)
 ARMS = {"rs.lift": ["robot0"], "rs.door": ["robot0"], "rs.two-arm-handover": ["robot0", "robot1"]}
 RENDER_CAMERAS = {"rs.door": ["agentview"], "rs.two-arm-handover": ["robot1_eye_in_hand"]}
 
@@ -30,7 +36,7 @@ RENDER_CAMERAS = {"rs.door": ["agentview"], "rs.two-arm-handover": ["robot1_eye_
 def demo_files(tmp_path_factory) -> dict[str, object]:
     folder = tmp_path_factory.mktemp("robosuite_demos")
     files = {"rs.lift": folder / "lift.hdf5"}
-    record("rs.lift", 1, files["rs.lift"], image_size=IMAGE_SIZE)
+    record(task_by_id("rs.lift"), 1, files["rs.lift"], backend="robosuite", image_size=IMAGE_SIZE)
     for task_id in ("rs.door", "rs.two-arm-handover"):
         task = task_by_id(task_id)
         episode = demonstrate(task.env_name, DEMO_SEEDS_FROM, cameras=[], max_steps=task.horizon)

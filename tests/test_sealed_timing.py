@@ -9,10 +9,10 @@ from datetime import datetime, timezone
 
 from sqlalchemy import update
 
-from server.catalog.models import Cell
-from server.database import transaction
-from server.runs import queue
-from server.runs.models import Episode
+from core.models.catalog import Cell
+from core.database import transaction
+from core import queue
+from core.models.runs import Episode
 from tests.conftest import PICK_PLACE_CELL, auth
 from tests.test_sealing import fill, get_routes
 

@@ -6,7 +6,7 @@ import re
 import pytest
 from fastapi.routing import APIRoute
 
-from server.runs import queue
+from core import queue
 from tests.conftest import PICK_PLACE_CELL, auth
 
 API = "/api/v1"

@@ -3,10 +3,10 @@ result once, and refuses sealed episodes when its jail is weaker than the config
 
 import pytest
 
-from server.database import transaction
+from core.database import transaction
 from server.programs.service import submit
-from server.runs import queue
-from server.runs.models import Episode, EpisodeState, Run
+from core import queue
+from core.models.runs import Episode, EpisodeState, Run
 from server.runs.service import create_dev_run
 from tests.conftest import PICK_PLACE_CELL
 from tests.test_queue import ADMIN

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Form, Request
 from fastapi.responses import RedirectResponse
 
 from server.agents import service as agents
-from server.agents.models import AgentSession
+from core.models.agents import AgentSession
 from server.errors import Forbidden
 from server.params import MAX_INT, RowId
 from web.access import acting, page, signed_in

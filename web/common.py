@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 from server.auth.service import Principal
 from server.errors import NotFound
 from server.programs import service as programs
-from server.runs.models import Run
+from core.models.runs import Run
 from server.runs.schemas import RunOut
 from server.runs.visibility import released, visible_run
 from web.html import Safe, badge, bar, esc, link, table, when

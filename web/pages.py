@@ -16,7 +16,7 @@ from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import FileResponse, RedirectResponse, Response
 
 from server.auth.service import authenticate
-from server.blobs import BlobStore
+from core.blobs import BlobStore
 from server.catalog import brief, service as catalog
 from server.errors import Forbidden, NotFound
 from server.leaderboard import service as leaderboard

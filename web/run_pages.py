@@ -16,19 +16,18 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, PlainTextResponse, StreamingResponse
 
 from sandbox.api_spec import CALLS
-from server.blobs import BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS, BlobStore
 from server.catalog import service as catalog
 from server.errors import DomainError, NotFound
 from server.params import RowId, Seed
 from server.runs import service as runs
-from server.runs.models import EpisodeState, Run
+from core.models.runs import EpisodeState, Run
 from server.runs.schemas import EpisodeDetail
 from server.runs.visibility import released, visible_episode, visible_frame, visible_run
 from web import charts
 from web.access import SignInRequired, page, principal_of, signed_in
 from web.common import VersionNumbers, live_events, progress, run_attrs, runs_table, seeds_text
 from web.html import Safe, badge, bar, definition, esc, link, number, outcome_badge, page as html_page, section, table, when
-from worker.video import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS
 
 router = APIRouter(include_in_schema=False)
 

@@ -13,7 +13,7 @@ import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from server.catalog.models import Cell, Task
+from core.models.catalog import Cell, Task
 
 ROOT = Path(__file__).resolve().parent.parent
 CACHE = "start-frames"

@@ -17,7 +17,7 @@ import threading
 import time
 from pathlib import Path
 
-from server.config import Settings
+from core.config import Settings
 
 log = logging.getLogger("encore.executor")
 RESTART_BACKOFF_SECONDS = 2.0

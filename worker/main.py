@@ -10,12 +10,14 @@ import threading
 import time
 import traceback
 import uuid
+from importlib.metadata import version
 
-from server.blobs import BlobStore
-from server.config import Settings
-from server.database import make_engine, make_sessionmaker
+from core.blobs import BlobStore
+from core.config import Settings
+from core.database import make_engine, make_sessionmaker
 from sandbox.jail import missing_from
-from server.runs import queue
+from core import queue
+from worker.backends import available
 from worker.episode import EpisodeRunner, EpisodeSpec
 
 log = logging.getLogger("encore.worker")
@@ -55,6 +57,13 @@ class LeaseKeeper:
                 log.exception("lease renewal failed")
 
 
+def capabilities() -> dict[str, dict]:
+    """What this worker's environment can run: each backend it can import, with the versions of what
+    changes its results. Declared when the worker registers, and the claim takes only such work."""
+    return {name: {package: version(package) for package in described.packages}
+            for name, described in sorted(available().items())}
+
+
 def spec_for(job: queue.Job) -> EpisodeSpec:
     return EpisodeSpec(
         backend=job.backend, env_name=job.env_name, seed=job.seed, horizon=job.horizon, cameras=job.cameras,
@@ -72,6 +81,7 @@ class WorkerLoop:
         self.stopping = threading.Event()
         self.busy = False
         self.job: queue.Job | None = None
+        self.capabilities: dict[str, dict] | None = None  # known once run() has looked (None: claim anything)
         self._last_reap = 0.0
 
     def on_signal(self, *_):
@@ -108,8 +118,11 @@ class WorkerLoop:
     def run(self) -> None:
         if self.settings.cpu is not None:  # before the zygote and any thread start, so they inherit it
             os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
-        queue.register_worker(self.factory, self.owner, os.getpid(), {"jail": self.runner.profile})
-        log.info("worker %s ready; jail: %s", self.owner, "+".join(self.runner.profile))
+        self.capabilities = capabilities()
+        queue.register_worker(self.factory, self.owner, os.getpid(),
+                              {"jail": self.runner.profile, "backends": self.capabilities})
+        log.info("worker %s ready; backends: %s; jail: %s", self.owner, ", ".join(self.capabilities),
+                 "+".join(self.runner.profile))
         try:
             self._loop()
         finally:
@@ -118,7 +131,7 @@ class WorkerLoop:
     def _loop(self) -> None:
         while not self.stopping.is_set():
             self._reap_now_and_then()
-            job = queue.claim(self.factory, self.owner, self.settings.lease_seconds)
+            job = queue.claim(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities)
             if job is None:
                 self.stopping.wait(self.settings.poll_seconds)
                 continue
@@ -146,6 +159,7 @@ class WorkerLoop:
                 queue.record_infra_failure(self.factory, job, traceback.format_exc(), self.settings.max_attempts)
                 log.exception("episode %s failed in the worker", job.episode_id)
                 return
+        result.environment["worker_backends"] = self.capabilities or {}  # what the worker that ran it carried
         if lease.lost or not queue.record_result(self.factory, job, result.as_dict()):
             log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
 

@@ -1,5 +1,5 @@
 """Episode media, recorded in the worker: a video of the episode from a scene camera, and the frames the
-program captured. Both are stored content-addressed under the data directory (server/blobs.py layout):
+program captured. Both are stored content-addressed under the data directory (core/blobs.py layout):
 videos/<sha256>.webm and frames/<sha256>.jpg. The episode row keeps the video's hash; each capture
 entry of the trace keeps its frame's hash under "frame".
 
@@ -27,7 +27,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from server.blobs import BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_SUFFIX, VIDEOS, BlobStore  # noqa: F401 (the layout)
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
 
@@ -40,9 +40,6 @@ MAX_VIDEO_FRAMES = 900
 MAX_STORED_CAPTURES = 60
 JPEG_QUALITY = 85
 FOURCC = "VP80"
-VIDEOS, FRAMES = "videos", "frames"
-VIDEO_SUFFIX, FRAME_SUFFIX = ".webm", ".jpg"
-VIDEO_MEDIA_TYPE = "video/webm"
 
 def scene_rig(backend: Backend, size: int) -> CameraRig:
     rig = CameraRig(backend.model, backend.data, base_body=None, size=size)

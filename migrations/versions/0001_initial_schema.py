@@ -6,7 +6,7 @@ Create Date: 2026-12-12
 """
 from alembic import op
 import sqlalchemy as sa
-import server.database
+import core.database
 from sqlalchemy.dialects import postgresql
 
 JSONDoc = sa.JSON().with_variant(postgresql.JSONB(), "postgresql")
@@ -24,8 +24,8 @@ def upgrade() -> None:
     sa.Column('secret_sha256', sa.String(length=64), nullable=False),
     sa.Column('role', sa.String(length=16), nullable=False),
     sa.Column('name', sa.String(length=200), nullable=False),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
-    sa.Column('revoked_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('revoked_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_api_keys')),
     sa.UniqueConstraint('prefix', name=op.f('uq_api_keys_prefix'))
     )
@@ -60,8 +60,8 @@ def upgrade() -> None:
     sa.Column('sealed_seed_hi', sa.Integer(), nullable=False),
     sa.Column('budgets', JSONDoc, nullable=False),
     sa.Column('frozen_version_id', sa.Integer(), nullable=True),
-    sa.Column('frozen_at', server.database.UTCDateTime(timezone=True), nullable=True),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('frozen_at', core.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
     sa.ForeignKeyConstraint(['task_id'], ['tasks.id'], name=op.f('fk_cells_task_id_tasks')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_cells'))
     )
@@ -81,7 +81,7 @@ def upgrade() -> None:
     sa.Column('size', sa.Integer(), nullable=False),
     sa.Column('check', JSONDoc, nullable=False),
     sa.Column('author_key_id', sa.Integer(), nullable=True),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
     sa.ForeignKeyConstraint(['author_key_id'], ['api_keys.id'], name=op.f('fk_program_versions_author_key_id_api_keys'), ondelete='SET NULL'),
     sa.ForeignKeyConstraint(['cell_id'], ['cells.id'], name=op.f('fk_program_versions_cell_id_cells')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_program_versions')),
@@ -103,8 +103,8 @@ def upgrade() -> None:
     sa.Column('kind', sa.String(length=16), nullable=False),
     sa.Column('seeds', JSONDoc, nullable=False),
     sa.Column('created_by_key_id', sa.Integer(), nullable=True),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
-    sa.Column('finished_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('finished_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.ForeignKeyConstraint(['cell_id'], ['cells.id'], name=op.f('fk_runs_cell_id_cells')),
     sa.ForeignKeyConstraint(['created_by_key_id'], ['api_keys.id'], name=op.f('fk_runs_created_by_key_id_api_keys'), ondelete='SET NULL'),
     sa.ForeignKeyConstraint(['version_id'], ['program_versions.id'], name=op.f('fk_runs_version_id_program_versions')),
@@ -121,7 +121,7 @@ def upgrade() -> None:
     sa.Column('state', sa.String(length=16), nullable=False),
     sa.Column('attempt', sa.Integer(), nullable=False),
     sa.Column('lease_owner', sa.String(length=128), nullable=True),
-    sa.Column('lease_expires_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('lease_expires_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.Column('infra_errors', JSONDoc, nullable=False),
     sa.Column('success', sa.Boolean(), nullable=True),
     sa.Column('exit_reason', sa.String(length=64), nullable=True),
@@ -133,7 +133,7 @@ def upgrade() -> None:
     sa.Column('output', sa.Text(), nullable=True),
     sa.Column('trace', JSONDoc, nullable=True),
     sa.Column('environment', JSONDoc, nullable=True),
-    sa.Column('finished_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('finished_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.ForeignKeyConstraint(['run_id'], ['runs.id'], name=op.f('fk_episodes_run_id_runs'), ondelete='CASCADE'),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_episodes')),
     sa.UniqueConstraint('run_id', 'seed', name=op.f('uq_episodes_run_id_seed'))
@@ -145,8 +145,8 @@ def upgrade() -> None:
     sa.Column('id', sa.String(length=128), nullable=False),
     sa.Column('host', sa.String(length=255), nullable=False),
     sa.Column('pid', sa.Integer(), nullable=False),
-    sa.Column('started_at', server.database.UTCDateTime(timezone=True), nullable=False),
-    sa.Column('heartbeat_at', server.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('started_at', core.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('heartbeat_at', core.database.UTCDateTime(timezone=True), nullable=False),
     sa.Column('episode_id', sa.Integer(), nullable=True),
     sa.Column('info', JSONDoc, nullable=False),
     sa.ForeignKeyConstraint(['episode_id'], ['episodes.id'], name=op.f('fk_workers_episode_id_episodes'), ondelete='SET NULL'),

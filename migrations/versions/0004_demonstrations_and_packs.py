@@ -6,7 +6,7 @@ Create Date: 2026-12-12
 """
 from alembic import op
 import sqlalchemy as sa
-import server.database
+import core.database
 
 
 revision = '0004'
@@ -23,7 +23,7 @@ def upgrade() -> None:
     sa.Column('demo_key', sa.String(length=64), nullable=False),
     sa.Column('steps', sa.Integer(), nullable=False),
     sa.Column('has_images', sa.Boolean(), nullable=False),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
     sa.ForeignKeyConstraint(['task_id'], ['tasks.id'], name=op.f('fk_demonstrations_task_id_tasks')),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_demonstrations')),
     sa.UniqueConstraint('file_sha256', 'demo_key', name=op.f('uq_demonstrations_file_sha256_demo_key'))
@@ -38,7 +38,7 @@ def upgrade() -> None:
     sa.Column('variant', sa.String(length=16), nullable=False),
     sa.Column('builder', sa.String(length=64), nullable=False),
     sa.Column('size', sa.Integer(), nullable=False),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
     sa.ForeignKeyConstraint(['demonstration_id'], ['demonstrations.id'], name=op.f('fk_packs_demonstration_id_demonstrations'), ondelete='CASCADE'),
     sa.PrimaryKeyConstraint('id', name=op.f('pk_packs')),
     sa.UniqueConstraint('demonstration_id', 'variant', 'builder', name=op.f('uq_packs_demonstration_id_variant_builder')),

@@ -6,7 +6,7 @@ Create Date: 2026-12-12
 """
 from alembic import op
 import sqlalchemy as sa
-import server.database
+import core.database
 from sqlalchemy.dialects import postgresql
 
 JSONDoc = sa.JSON().with_variant(postgresql.JSONB(), "postgresql")
@@ -26,7 +26,7 @@ def upgrade() -> None:
     sa.Column('state', sa.String(length=16), nullable=False),
     sa.Column('attempt', sa.Integer(), nullable=False),
     sa.Column('lease_owner', sa.String(length=128), nullable=True),
-    sa.Column('lease_expires_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('lease_expires_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.Column('stop_requested', sa.Boolean(), nullable=False),
     sa.Column('stop_reason', sa.String(length=64), nullable=True),
     sa.Column('error', sa.Text(), nullable=True),
@@ -41,9 +41,9 @@ def upgrade() -> None:
     sa.Column('frozen_version_id', sa.Integer(), nullable=True),
     sa.Column('transcript', JSONDoc, nullable=False),
     sa.Column('created_by_key_id', sa.Integer(), nullable=True),
-    sa.Column('created_at', server.database.UTCDateTime(timezone=True), nullable=False),
-    sa.Column('started_at', server.database.UTCDateTime(timezone=True), nullable=True),
-    sa.Column('finished_at', server.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('created_at', core.database.UTCDateTime(timezone=True), nullable=False),
+    sa.Column('started_at', core.database.UTCDateTime(timezone=True), nullable=True),
+    sa.Column('finished_at', core.database.UTCDateTime(timezone=True), nullable=True),
     sa.ForeignKeyConstraint(['cell_id'], ['cells.id'], name=op.f('fk_agent_sessions_cell_id_cells')),
     sa.ForeignKeyConstraint(['created_by_key_id'], ['api_keys.id'], name=op.f('fk_agent_sessions_created_by_key_id_api_keys'), ondelete='SET NULL'),
     sa.ForeignKeyConstraint(['frozen_version_id'], ['program_versions.id'], name=op.f('fk_agent_sessions_frozen_version_id_program_versions'), ondelete='SET NULL'),

@@ -9,7 +9,7 @@ chains its down_revision onto the other.
 """
 from alembic import op
 import sqlalchemy as sa
-import server.database
+import core.database
 
 revision = '0008'
 down_revision = '0007'
@@ -22,7 +22,7 @@ def upgrade() -> None:
         batch_op.add_column(sa.Column('dev_episode_budget', sa.Integer(), server_default='100', nullable=False))
         batch_op.add_column(sa.Column('dev_version_budget', sa.Integer(), server_default='20', nullable=False))
         batch_op.add_column(sa.Column('dev_feedback', sa.Boolean(), server_default=sa.false(), nullable=False))
-        batch_op.add_column(sa.Column('last_served_at', server.database.UTCDateTime(timezone=True), nullable=True))
+        batch_op.add_column(sa.Column('last_served_at', core.database.UTCDateTime(timezone=True), nullable=True))
 
 
 def downgrade() -> None:

@@ -12,10 +12,10 @@ import traceback
 
 from server.agents import service
 from server.agents.loop import DevelopmentLoop
-from server.agents.models import AgentSession
+from core.models.agents import AgentSession
 from server.agents.tools import CellTools
-from server.config import Settings
-from server.database import make_engine, make_sessionmaker
+from core.config import Settings
+from core.database import make_engine, make_sessionmaker
 
 log = logging.getLogger("encore.agents")
 LEASE_SECONDS = 300.0

@@ -8,7 +8,7 @@ from pydantic import BaseModel, Field
 
 from server.params import MAX_INT
 
-from server.agents.models import AgentSession
+from core.models.agents import AgentSession
 from server.agents.service import visible_error
 from server.auth.service import Principal
 

@@ -8,11 +8,11 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from server.agents.loop import DEFAULT_LIMITS, Outcome
-from server.agents.models import AgentSession
-from server.auth.models import ApiKey
+from core.models.agents import AgentSession
+from core.models.auth import ApiKey
 from server.auth.service import Principal, create_key, get_in_scope
 from server.catalog.service import get_cell
-from server.database import transaction, utcnow
+from core.database import transaction, utcnow
 from server.errors import Conflict, Invalid
 
 ACTIVE = ("queued", "running")

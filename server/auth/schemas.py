@@ -4,7 +4,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, Field
 
-from server.auth.models import ApiKey
+from core.models.auth import ApiKey
 
 
 class KeyIn(BaseModel):

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.auth.models import ApiKey
-from server.catalog.models import Cell
+from core.models.auth import ApiKey
+from core.models.catalog import Cell
 from server.errors import Invalid, NotFound
 
 ROLES = ("admin", "agent")

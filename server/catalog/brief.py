@@ -5,7 +5,7 @@ from __future__ import annotations
 from sandbox.api_spec import CALLS
 from sandbox.static_check import MAX_SOURCE_BYTES
 from server.catalog.development import QUEUE_CAP
-from server.catalog.models import Cell
+from core.models.catalog import Cell
 
 TEMPLATE = """\
 # Cell {cell_id}

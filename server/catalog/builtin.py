@@ -161,6 +161,17 @@ class CellDef:
     sealed_band: tuple[int, int] = SEALED_BAND
 
 
+def task_by_id(task_id: str) -> TaskDef:
+    for task in TASKS:
+        if task.id == task_id:
+            return task
+    raise ValueError(f"unknown task {task_id!r}; built-in tasks: {', '.join(t.id for t in TASKS)}")
+
+
+def backend_of(task: TaskDef) -> str:
+    return next(s.backend for s in SUITES if s.id == task.suite_id)
+
+
 def cell_id(task_id: str, axis: str, arm: str) -> str:
     return f"{task_id}.{axis}.{arm}"
 

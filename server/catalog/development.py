@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
-from server.catalog.models import Cell
+from core.models.catalog import Cell
 from server.errors import Conflict, NotFound, TooMany
-from server.programs.models import ProgramVersion
-from server.runs.models import Episode, EpisodeState, Run
+from core.models.programs import ProgramVersion
+from core.models.runs import Episode, EpisodeState, Run
 
 QUEUE_CAP = 30  # development episodes of one cell waiting (queued, not yet started) at once
 MAX_BUDGET = 100_000

@@ -6,7 +6,7 @@ from pydantic import BaseModel, Field
 
 from server.auth.service import Principal
 from server.catalog import development
-from server.catalog.models import Cell, Task
+from core.models.catalog import Cell, Task
 
 
 class TaskOut(BaseModel):

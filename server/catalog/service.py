@@ -5,7 +5,7 @@ from sqlalchemy.orm import Session
 
 from server.auth.service import Principal
 from server.catalog import builtin
-from server.catalog.models import Cell, Suite, Task
+from core.models.catalog import Cell, Suite, Task
 from server.errors import NotFound
 
 

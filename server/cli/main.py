@@ -11,7 +11,7 @@ from pathlib import Path
 
 from server.cli.client import CliError, Client
 from server.cli.output import ProgressBar, emit_json, table
-from server.config import Settings
+from core.config import Settings
 
 DEFAULT_URL = "http://127.0.0.1:8000"
 
@@ -30,7 +30,7 @@ def client_from(args, timeout: float = 30.0) -> Client:
 
 # --- service commands -----------------------------------------------------------------------------
 def cmd_serve(args) -> None:
-    from server.serve import serve
+    from server.cli.serve import serve
 
     serve(settings_from(args))
 
@@ -46,7 +46,7 @@ def cmd_worker(args) -> None:
 
 
 def cmd_migrate(args) -> None:
-    from server.database import upgrade
+    from core.database import upgrade
 
     settings = settings_from(args)
     settings.ensure_data_dir()
@@ -55,7 +55,7 @@ def cmd_migrate(args) -> None:
 
 
 def cmd_doctor(args) -> None:
-    from server.doctor import diagnose
+    from server.cli.doctor import diagnose
 
     report = diagnose(settings_from(args))
     if args.json:
@@ -83,11 +83,13 @@ def cmd_doctor(args) -> None:
 def cmd_demos_record(args) -> None:
     import warnings
 
+    from server.catalog.builtin import backend_of, task_by_id
     from worker.demos.record import record
 
     warnings.filterwarnings("ignore", module="metaworld")
     try:
-        episodes = record(args.task, args.n, Path(args.output), first_seed=args.first_seed,
+        task = task_by_id(args.task)
+        episodes = record(task, args.n, Path(args.output), backend=backend_of(task), first_seed=args.first_seed,
                           image_size=args.image_size)
     except (ValueError, RuntimeError) as exc:
         raise CliError(str(exc)) from None
@@ -101,7 +103,7 @@ def cmd_demos_record(args) -> None:
 
 def cmd_packs_build(args) -> None:
     """Distill demonstration files locally, printing each pack's content hash."""
-    from worker.demos.record import backend_of, task_by_id
+    from server.catalog.builtin import backend_of, task_by_id
     from worker.distill.pack import build
     from worker.distill.reader import DemoFileError, read
     from worker.distill.render import StateRenderer, needs_replay
@@ -182,7 +184,7 @@ def _create_key_offline(args) -> dict:
     from server.auth.schemas import KeyOut
     from server.auth.service import create_key
     from server.catalog.service import sync_builtin
-    from server.database import make_engine, make_sessionmaker, transaction, upgrade
+    from core.database import make_engine, make_sessionmaker, transaction, upgrade
     from server.errors import DomainError
 
     settings = settings_from(args)

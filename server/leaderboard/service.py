@@ -12,11 +12,11 @@ from dataclasses import asdict, dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.agents.models import AgentSession
+from core.models.agents import AgentSession
 from server.auth.service import Principal
-from server.catalog.models import Cell
-from server.programs.models import ProgramVersion
-from server.runs.models import Run
+from core.models.catalog import Cell
+from core.models.programs import ProgramVersion
+from core.models.runs import Run
 from server.runs.visibility import shows_dev_success
 
 

@@ -12,7 +12,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from sqlalchemy import select
 
-from server.catalog.models import Cell
+from core.models.catalog import Cell
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import Invalid, TooLarge
 from server.openapi import errors
@@ -26,7 +26,7 @@ HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
 def _blobs(request: Request):
-    from server.blobs import BlobStore
+    from core.blobs import BlobStore
 
     return BlobStore(request.app.state.settings.data_dir)
 

@@ -4,7 +4,7 @@ from datetime import datetime
 
 from pydantic import BaseModel
 
-from server.packs.models import Demonstration, Pack
+from core.models.packs import Demonstration, Pack
 
 
 class PackOut(BaseModel):

@@ -13,12 +13,12 @@ from sqlalchemy import insert, select
 from sqlalchemy.orm import Session
 
 from server.auth.service import Principal
-from server.blobs import BlobStore
+from core.blobs import BlobStore
 from server.catalog import builtin
-from server.catalog.models import Cell, Task
+from core.models.catalog import Cell, Task
 from server.catalog.service import get_cell, get_task
 from server.errors import Invalid, NotFound
-from server.packs.models import Demonstration, Pack, cell_packs
+from core.models.packs import Demonstration, Pack, cell_packs
 from worker.distill import BUILDER_VERSION
 from worker.distill.pack import build_variants
 from worker.distill.reader import DemoFileError, read

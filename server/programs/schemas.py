@@ -4,7 +4,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, Field
 
-from server.programs.models import ProgramVersion
+from core.models.programs import ProgramVersion
 
 
 class VersionIn(BaseModel):

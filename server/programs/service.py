@@ -8,13 +8,13 @@ from sqlalchemy.orm import Session
 
 from sandbox import static_check
 from server.auth.service import Principal, get_in_scope
-from server.catalog.models import Cell
+from core.models.catalog import Cell
 from server.catalog import development
 from server.catalog.service import get_cell
-from server.database import utcnow
+from core.database import utcnow
 from server.errors import Conflict, Invalid, NotFound
 from server.params import MAX_INT
-from server.programs.models import ProgramVersion
+from core.models.programs import ProgramVersion
 
 EXAMPLE_REF = "mw.pick-place.stock.k0@1"
 

@@ -5,7 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import FileResponse
 
-from server.blobs import FRAME_SUFFIX, FRAMES, BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import NotFound
 from server.openapi import errors

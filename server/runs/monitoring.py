@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from sqlalchemy import and_, func, or_, select
 from sqlalchemy.orm import Session
 
-from server.runs.models import Episode, EpisodeState, Run, Worker
+from core.models.runs import Episode, EpisodeState, Run, Worker
 
 
 @dataclass

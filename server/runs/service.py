@@ -8,10 +8,10 @@ from sqlalchemy.orm import Session
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog import development
-from server.catalog.models import Cell
+from core.models.catalog import Cell
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.service import get_version
-from server.runs.models import ONE_SEALED_RUN_PER_CELL, Episode, Run
+from core.models.runs import ONE_SEALED_RUN_PER_CELL, Episode, Run
 
 MAX_SEEDS_PER_RUN = 100
 

@@ -16,8 +16,8 @@ an episode with `visible_episode`.
 from __future__ import annotations
 
 from server.auth.service import Principal
-from server.catalog.models import Cell
-from server.runs.models import Episode, EpisodeState, Run
+from core.models.catalog import Cell
+from core.models.runs import Episode, EpisodeState, Run
 from server.runs.schemas import EpisodeDetail, EpisodeOut, RunOut
 
 # How an episode may end, as the program's own doing or its budgets (the worker's classification).

@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import Column, ForeignKey, String, Table
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from server.database import Base, UTCDateTime, utcnow
+from core.database import Base, UTCDateTime, utcnow
 
 api_key_cells = Table(
     "api_key_cells",

@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import ForeignKey, String, Text, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
-from server.database import Base, JSONDoc, UTCDateTime, utcnow
+from core.database import Base, JSONDoc, UTCDateTime, utcnow
 
 
 class ProgramVersion(Base):

@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import ForeignKey, Index, String, Text, UniqueConstraint, text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from server.database import Base, JSONDoc, UTCDateTime, utcnow
+from core.database import Base, JSONDoc, UTCDateTime, utcnow
 
 
 class EpisodeState:

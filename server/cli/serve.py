@@ -11,8 +11,8 @@ from server.agents.runner import AgentRunner
 from server.app import create_app
 from server.auth.service import create_key, has_admin
 from server.catalog.service import sync_builtin
-from server.config import Settings
-from server.database import make_engine, make_sessionmaker, transaction, upgrade
+from core.config import Settings
+from core.database import make_engine, make_sessionmaker, transaction, upgrade
 from worker.executors import make_executor
 
 log = logging.getLogger("encore.serve")

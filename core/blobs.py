@@ -41,4 +41,4 @@ class BlobStore:
 
 # What workers store with each episode's result (worker/video.py writes them under these names).
 FRAMES, FRAME_SUFFIX = "frames", ".jpg"
-VIDEOS, VIDEO_SUFFIX = "videos", ".webm"
+VIDEOS, VIDEO_SUFFIX, VIDEO_MEDIA_TYPE = "videos", ".webm", "video/webm"

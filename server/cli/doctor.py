@@ -6,7 +6,7 @@ import os
 
 from sandbox.jail import missing_from
 from sandbox.launcher import ZygoteClient
-from server.config import Settings
+from core.config import Settings
 
 
 def diagnose(settings: Settings) -> dict:

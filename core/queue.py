@@ -8,16 +8,17 @@ took the episode over. PostgreSQL claimers skip each other's locked rows; SQLite
 from __future__ import annotations
 
 import socket
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import timedelta
 
 from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
-from server.catalog.models import Cell, Task
-from server.database import transaction, utcnow
-from server.programs.models import ProgramVersion
-from server.runs.models import Episode, EpisodeState, Run, Worker
+from core.models.catalog import Cell, Suite, Task
+from core.database import transaction, utcnow
+from core.models.programs import ProgramVersion
+from core.models.runs import Episode, EpisodeState, Run, Worker
 
 RESULT_FIELDS = (
     "success", "exit_reason", "steps", "sim_time", "wall_time", "calls", "error", "output", "trace", "environment",
@@ -52,13 +53,18 @@ def fair_share() -> tuple:
     return (Cell.last_served_at.asc().nulls_first(),)
 
 
-def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float) -> Job | None:
+def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
+          backends: Collection[str] | None = None) -> Job | None:
+    """Lease the next episode; with `backends`, only one whose task runs on a backend this worker has
+    (a worker environment declares what it can run: LIBERO's, say, beside robosuite 1.5's)."""
     now = utcnow()
     with transaction(factory) as session:
+        runnable = select(Episode.id).join(Run, Episode.run_id == Run.id).join(Cell, Run.cell_id == Cell.id)
+        if backends is not None:
+            runnable = runnable.join(Task, Cell.task_id == Task.id).join(Suite, Task.suite_id == Suite.id) \
+                .where(Suite.backend.in_(list(backends)))
         next_queued = (
-            select(Episode.id)
-            .join(Run, Episode.run_id == Run.id)
-            .join(Cell, Run.cell_id == Cell.id)
+            runnable
             .where(Episode.state == EpisodeState.QUEUED)
             .order_by(*fair_share(), Episode.id)
             .limit(1)

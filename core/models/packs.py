@@ -5,7 +5,7 @@ from datetime import datetime
 from sqlalchemy import Column, ForeignKey, Integer, String, Table, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from server.database import Base, UTCDateTime, utcnow
+from core.database import Base, UTCDateTime, utcnow
 
 cell_packs = Table(
     "cell_packs",
