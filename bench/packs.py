@@ -1,7 +1,7 @@
-"""Time to distill a 3-demonstration file into packs (all three variants, like an upload does), for a
-Meta-World and a robosuite task, from HDF5 with images, from states and robot observations (views
-rendered), and from states and actions alone as robosuite's collection tools write them (views
-rendered and each arm's signals read back from the replayed states).
+"""Time to distill a 3-demonstration file into packs (all three variants, through the ingest job's
+pipeline, worker/ingest.py), for a Meta-World and a robosuite task, from HDF5 with images, from states
+and robot observations (views rendered), and from states and actions alone as robosuite's collection
+tools write them (views rendered and each arm's signals read back from the replayed states).
 
     .venv/bin/python bench/packs.py
 """
@@ -20,9 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from server.catalog.builtin import backend_of, task_by_id  # noqa: E402
 from worker.demos.record import record  # noqa: E402
-from worker.distill.pack import build_variants  # noqa: E402
-from worker.distill.reader import read  # noqa: E402
-from worker.distill.render import StateRenderer, needs_replay  # noqa: E402
+from worker.ingest import distill_file  # noqa: E402
 
 TASKS = ["mw.pick-place", "rs.lift"]
 
@@ -39,16 +37,10 @@ def strip(source: Path, target: Path, *, keep_robot_obs: bool) -> None:
 
 
 def distill(path: Path, task_id: str) -> float:
+    """The ingest job's own pipeline (worker/ingest.py), without the database."""
     task = task_by_id(task_id)
     started = time.perf_counter()
-    demo_file = read(path, backend=backend_of(task))
-    renderer = StateRenderer(backend_of(task), task.env_name) if any(map(needs_replay, demo_file.demos)) else None
-    try:
-        for demo in demo_file.demos:
-            build_variants(demo_file, demo, intent=task.intent, renderer=renderer)
-    finally:
-        if renderer is not None:
-            renderer.close()
+    distill_file(path, backend_of(task), task.env_name, task.intent)
     return time.perf_counter() - started
 
 

@@ -17,6 +17,7 @@ from core.database import make_engine, make_sessionmaker
 from server import error_handlers
 from server import openapi
 from server.errors import DomainError
+from server.jobs.endpoints import router as jobs_router
 from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
 from server.programs.endpoints import router as programs_router
@@ -34,8 +35,8 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     )
     app.state.settings = settings
     app.state.sessions = sessions or make_sessionmaker(make_engine(settings.resolved_database_url()))
-    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, leaderboard_router,
-                   agents_router):
+    for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, jobs_router,
+                   leaderboard_router, agents_router):
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
     openapi.install(app)

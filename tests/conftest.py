@@ -133,6 +133,38 @@ def auth(key: str) -> dict[str, str]:
     return {"Authorization": f"Bearer {key}"}
 
 
+@pytest.fixture
+def run_jobs(settings):
+    """Run the pending jobs (uploads, analysis runs) with a real worker loop, in-process: the worker's own
+    claim and execution, as `encore worker` would. Returns how many it ran."""
+    from worker.main import WorkerLoop
+
+    loops = []
+
+    def run() -> int:
+        if not loops:
+            loops.append(WorkerLoop(settings, "test-worker"))
+        ran = 0
+        while loops[0].step_job():
+            ran += 1
+        return ran
+
+    yield run
+    for loop in loops:
+        loop.close()
+
+
+@pytest.fixture
+def job_done(client, run_jobs):
+    """The job a 202 response started, after the worker ran it: GET /jobs/{id} as `key` sees it."""
+    def done(response, key: str) -> dict:
+        assert response.status_code == 202, response.text
+        run_jobs()
+        return client.get(f"/api/v1/jobs/{response.json()['id']}", headers=auth(key)).json()
+
+    return done
+
+
 @pytest.fixture(scope="session")
 def runner():
     """The worker's episode runner (one zygote, reused across episodes as a worker does)."""

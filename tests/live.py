@@ -28,6 +28,16 @@ def encore(*args, env, check=True) -> subprocess.CompletedProcess:
     return result
 
 
+def wait_for_job(url: str, key: str, response: httpx.Response, timeout: float = 180) -> dict:
+    """The job a 202 response started (an upload, an analysis run), once the live server's workers finished it."""
+    assert response.status_code == 202, response.text
+    job, deadline = response.json(), time.monotonic() + timeout
+    while job["state"] not in ("done", "failed") and time.monotonic() < deadline:
+        time.sleep(0.25)
+        job = httpx.get(f"{url}/api/v1/jobs/{job['id']}", headers={"Authorization": f"Bearer {key}"}, timeout=30).json()
+    return job
+
+
 class LiveServer:
     def __init__(self, directory: Path, database_url: str | None = None, workers: int = 2, **environment):
         self.directory = directory

@@ -13,7 +13,7 @@ import pytest
 
 from tests.conftest import EXAMPLES
 from tests.fake_anthropic import INPUT_TOKENS, OUTPUT_TOKENS, FakeMessagesAPI, last_result, last_version, tool_use
-from tests.live import LiveServer, encore
+from tests.live import LiveServer, encore, wait_for_job
 
 pytestmark = pytest.mark.e2e
 CELL = "mw.pick-place.stock.k1"
@@ -49,7 +49,8 @@ def server(tmp_path_factory, fake, pick_place_demos):
                               content=pick_place_demos.read_bytes(), timeout=120,
                               headers={"Authorization": f"Bearer {live.env['ENCORE_KEY']}",
                                        "content-type": "application/x-hdf5"})
-        assert uploaded.status_code == 201, uploaded.text
+        job = wait_for_job(live.url, live.env["ENCORE_KEY"], uploaded)
+        assert job["state"] == "done", job
         yield live.env
     finally:
         live.stop()

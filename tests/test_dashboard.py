@@ -321,10 +321,10 @@ def test_forms_start_a_run_freeze_and_seal_as_the_api_allows(client, keys):
 
 
 # --- packs and start frames ------------------------------------------------------------------------------
-def test_a_pack_page_shows_keyframes_events_plots_and_strips_in_scope(client, keys, pick_place_demos):
+def test_a_pack_page_shows_keyframes_events_plots_and_strips_in_scope(client, keys, pick_place_demos, job_done):
     uploaded = client.post(f"{API}/tasks/mw.pick-place/demonstrations", content=pick_place_demos.read_bytes(),
                            headers={**auth(keys["admin"]), "Content-Type": "application/x-hdf5"})
-    assert uploaded.status_code == 201, uploaded.text
+    assert job_done(uploaded, keys["admin"])["state"] == "done"
     (pack,) = [p for p in client.get(f"{API}/cells/{PACK_CELL}/packs", headers=auth(keys["admin"])).json()
                if p["position"] == 0]
     response = client.get(f"/cells/{PACK_CELL}/packs/{pack['sha256']}", headers=cookie(keys["admin"]))

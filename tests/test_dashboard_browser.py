@@ -15,7 +15,7 @@ import httpx
 import pytest
 
 from tests.conftest import EXAMPLES, PICK_PLACE_CELL
-from tests.live import LiveServer, encore
+from tests.live import LiveServer, encore, wait_for_job
 
 pytestmark = pytest.mark.e2e
 
@@ -183,7 +183,7 @@ def test_the_dashboard_in_a_browser(live, tmp_path, pick_place_demos):
             shots(page, "version")
 
             uploader.join(120)
-            assert upload["response"].status_code == 201, upload["response"].text
+            assert wait_for_job(url, admin_key, upload["response"])["state"] == "done"
             page.goto(f"{url}/cells/{PACK_CELL}")
             page.click("#packs table a >> nth=0")
             page.wait_for_url(re.compile(r".*/packs/[0-9a-f]{64}$"))

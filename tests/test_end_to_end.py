@@ -95,3 +95,12 @@ def test_the_cli_reports_bad_input_clearly(server, tmp_path):
     assert result.returncode == 1 and "version 12345 not found" in result.stderr
     result = encore("cells", env={**server, "ENCORE_KEY": "enc_bad_key"}, check=False)
     assert result.returncode == 1 and "401" in result.stderr
+
+
+def test_an_admin_adds_demonstrations_and_the_cli_waits_for_the_workers_job(server, pick_place_demos):
+    """`encore demos add` queues an ingest job; a worker distils it while the CLI shows the job's stage."""
+    added = encore("demos", "add", str(pick_place_demos), "--task", "mw.pick-place", env=server)
+    assert "3 demonstrations of mw.pick-place" in added.stdout, added.stdout
+    assert "mw.pick-place.stock.k3" in added.stdout and "2/2 stages" in added.stderr
+    packs = json.loads(encore("packs", "list", "mw.pick-place.stock.k3", "--json", env=server).stdout)
+    assert len(packs) == 3

@@ -25,8 +25,6 @@ FORBIDDEN = {
     "web": {"worker"},
 }
 ENTRY_POINTS = ("server/cli/",)  # may import any part, as `encore` starts them all
-# Still to move into worker jobs (uploads and analysis runs): the server distils and analyses in-process.
-NOT_YET = {"server/packs/service.py": {"worker"}}
 
 
 def imports_of(path: Path) -> set[str]:
@@ -50,7 +48,7 @@ def test_imports_follow_the_one_way_flow(path):
     if relative.startswith(ENTRY_POINTS):
         return
     package = relative.split("/")[0]
-    crossing = imports_of(path) & FORBIDDEN[package] - NOT_YET.get(relative, set())
+    crossing = imports_of(path) & FORBIDDEN[package]
     assert not crossing, f"{relative} imports {', '.join(sorted(crossing))}"
 
 

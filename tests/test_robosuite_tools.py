@@ -136,12 +136,13 @@ def test_the_pack_holds_the_close_its_views_and_the_keyframe_states(full_packs):
         assert "mujoco" not in text and "/" + "tmp" not in text and "cube_pos" not in text
 
 
-def test_an_admin_uploads_a_robosuite_tools_file_and_the_cells_get_its_packs(client, keys, collected):
+def test_an_admin_uploads_a_robosuite_tools_file_and_the_cells_get_its_packs(client, keys, collected, job_done):
     response = client.post("/api/v1/tasks/rs.lift/demonstrations", content=collected["path"].read_bytes(),
                            headers={**auth(keys["admin"]), "content-type": "application/x-hdf5"})
-    assert response.status_code == 201, response.text
-    assert [d["demo_key"] for d in response.json()["demonstrations"]] == ["demo_1", "demo_2"]
-    assert not any(d["has_images"] for d in response.json()["demonstrations"])
+    job = job_done(response, keys["admin"])
+    assert job["state"] == "done", job
+    assert [d["demo_key"] for d in job["result"]["demonstrations"]] == ["demo_1", "demo_2"]
+    assert not any(d["has_images"] for d in job["result"]["demonstrations"])
     packs = client.get("/api/v1/cells/rs.lift.stock.k3/packs", headers=auth(keys["admin"])).json()
     assert len(packs) == 2 and {p["variant"] for p in packs} == {"full"}
     archive = client.get(f"/api/v1/cells/rs.lift.stock.k3/packs/{packs[0]['sha256']}", headers=auth(keys["admin"]))

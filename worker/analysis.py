@@ -108,3 +108,22 @@ def _collect(child, images: _Images, deadline: float) -> tuple[str, str | None]:
         if message.get("op") != "image" or not isinstance(png, bytes) or not png.startswith(PNG_SIGNATURE):
             return "protocol_error", "the analysis sent something other than a PNG image or its exit"
         images.add(message.get("name"), png)
+
+
+def run_job(factory, blobs, zygote: ZygoteClient, job) -> bool:
+    """Execute an analysis job (core.jobs.Claimed): the cell's packs as the workspace, the images into
+    the blob store; True if this attempt recorded the result."""
+    import hashlib
+
+    from core import jobs
+    from core.packs import ANALYSIS_IMAGES, PACKS, packs_of
+
+    with factory() as session:
+        packs = [(position, pack.sha256) for position, pack in packs_of(session, job.cell_id)]
+    key = hashlib.sha256("".join(sha for _, sha in packs).encode()).hexdigest()[:24]
+    directory = workspace([(position, blobs.path(PACKS, sha, ".zip")) for position, sha in packs], key)
+    result = run(zygote, job.payload["code"], directory)
+    images = [{"name": name, "sha256": blobs.put(ANALYSIS_IMAGES, png, ".png")} for name, png in result.images]
+    return jobs.record_job_result(factory, job, {"exit_reason": result.exit_reason, "output": result.output,
+                                                 "error": result.error, "images": images,
+                                                 "images_dropped": result.images_dropped})

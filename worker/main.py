@@ -1,4 +1,5 @@
-"""A worker process: claim an episode, run it under a renewed lease, record its result, repeat."""
+"""A worker process: claim an episode (else a job: a demonstration ingest or an analysis run), run it under a
+renewed lease, record its result, repeat."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from core.blobs import BlobStore
 from core.config import Settings
 from core.database import make_engine, make_sessionmaker
 from sandbox.jail import missing_from
-from core import queue
+from core import jobs, queue
 from worker.backends import available
 from worker.episode import EpisodeRunner, EpisodeSpec
 
@@ -31,10 +32,10 @@ class Shutdown(BaseException):
 
 
 class LeaseKeeper:
-    """Renews a job's lease in the background while its episode runs."""
+    """Renews a lease in the background while its episode (or job: `renew=jobs.renew`) runs."""
 
-    def __init__(self, factory, job: queue.Job, lease_seconds: float):
-        self._factory, self._job, self._lease = factory, job, lease_seconds
+    def __init__(self, factory, job, lease_seconds: float, renew=queue.renew):
+        self._factory, self._job, self._lease, self._renew = factory, job, lease_seconds, renew
         self._stop = threading.Event()
         self.lost = False
         self._thread = threading.Thread(target=self._loop, daemon=True)
@@ -50,7 +51,7 @@ class LeaseKeeper:
     def _loop(self) -> None:
         while not self._stop.wait(self._lease / 3):
             try:
-                if not queue.renew(self._factory, self._job, self._lease):
+                if not self._renew(self._factory, self._job, self._lease):
                     self.lost = True
                     return
             except Exception:  # a transient database error: try again at the next tick
@@ -81,6 +82,9 @@ class WorkerLoop:
         self.stopping = threading.Event()
         self.busy = False
         self.job: queue.Job | None = None
+        self.work: jobs.Claimed | None = None  # the job (not an episode) under way
+        self.blobs = BlobStore(settings.data_dir)
+        self._analysis_zygote = None  # started on the first analysis job
         self.capabilities: dict[str, dict] | None = None  # known once run() has looked (None: claim anything)
         self._last_reap = 0.0
 
@@ -112,6 +116,8 @@ class WorkerLoop:
         time.sleep(STOP_SECONDS)
         if (job := self.job) is not None:
             queue.release(self.factory, job)
+        if (work := self.work) is not None:
+            jobs.release(self.factory, work)
         log.error("worker %s did not stop within %s s; exiting", self.owner, STOP_SECONDS)
         os._exit(1)
 
@@ -120,31 +126,93 @@ class WorkerLoop:
             os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),
-                              {"jail": self.runner.profile, "backends": self.capabilities})
+                              {"jail": self.runner.profile, "backends": self.capabilities,
+                               "jobs": ["ingest", "analysis"]})
         log.info("worker %s ready; backends: %s; jail: %s", self.owner, ", ".join(self.capabilities),
                  "+".join(self.runner.profile))
         try:
             self._loop()
         finally:
-            self.runner.close()
+            self.close()
+
+    def close(self) -> None:
+        self.runner.close()
+        if self._analysis_zygote is not None:
+            self._analysis_zygote.close()
+            self._analysis_zygote = None
 
     def _loop(self) -> None:
         while not self.stopping.is_set():
             self._reap_now_and_then()
-            job = queue.claim(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities)
-            if job is None:
+            if not self.step():
                 self.stopping.wait(self.settings.poll_seconds)
-                continue
-            self.busy, self.job = True, job
+
+    def step(self) -> bool:
+        """Claim an episode, else a job, and run it; False if there was nothing this worker can run."""
+        job = queue.claim(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities)
+        if job is None:
+            return self.step_job()
+        self.busy, self.job = True, job
+        try:
+            self.execute(job)
+        except Shutdown:
+            queue.release(self.factory, job)
+            log.info("episode %s handed back on shutdown", job.episode_id)
+        except Exception:  # a worker outlives any episode; the lease makes the episode someone else's
+            log.exception("episode %s could not be recorded", job.episode_id)
+        finally:
+            self.busy, self.job = False, None
+        return True
+
+    def step_job(self) -> bool:
+        """Claim a job (an ingest only if this worker has the task's backend) and run it."""
+        work = jobs.claim_job(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities)
+        if work is None:
+            return False
+        self.busy, self.work = True, work
+        try:
+            self.execute_job(work)
+        except Shutdown:
+            jobs.release(self.factory, work)
+            log.info("job %s handed back on shutdown", work.id)
+        except Exception:
+            log.exception("job %s could not be recorded", work.id)
+        finally:
+            self.busy, self.work = False, None
+        return True
+
+    def execute_job(self, work: jobs.Claimed) -> None:
+        from worker import analysis, ingest
+
+        log.info("job %s (%s, attempt %s)", work.id, work.kind, work.attempt)
+        with LeaseKeeper(self.factory, work, self.settings.lease_seconds, renew=jobs.renew) as lease:
             try:
-                self.execute(job)
-            except Shutdown:
-                queue.release(self.factory, job)
-                log.info("episode %s handed back on shutdown", job.episode_id)
-            except Exception:  # a worker outlives any episode; the lease makes the episode someone else's
-                log.exception("episode %s could not be recorded", job.episode_id)
-            finally:
-                self.busy, self.job = False, None
+                if work.kind == "ingest":
+                    recorded = ingest.run(self.factory, self.blobs, work)
+                elif work.kind == "analysis":
+                    recorded = analysis.run_job(self.factory, self.blobs, self.analysis_zygote(), work)
+                else:
+                    raise ingest.Refused(f"this worker cannot run {work.kind!r} jobs")
+            except ingest.Refused as exc:
+                jobs.fail(self.factory, work, str(exc))
+                log.warning("job %s refused: %s", work.id, exc)
+                recorded = None
+            except Exception:
+                jobs.fail(self.factory, work, traceback.format_exc(), retry=True,
+                          max_attempts=self.settings.max_attempts)
+                log.exception("job %s failed in the worker", work.id)
+                return
+        if work.kind == "ingest":
+            ingest.discard_upload(self.blobs, work)  # kept in the store as the demonstration file, if it was one
+        if recorded is False or lease.lost:
+            log.warning("job %s: lease lost; result of attempt %s discarded", work.id, work.attempt)
+
+    def analysis_zygote(self):
+        if self._analysis_zygote is None:
+            from sandbox.launcher import ZygoteClient
+
+            self._analysis_zygote = ZygoteClient(role="analysis")
+        return self._analysis_zygote
 
     def execute(self, job: queue.Job) -> None:
         log.info("episode %s (run %s, seed %s, attempt %s)", job.episode_id, job.run_id, job.seed, job.attempt)
@@ -176,6 +244,8 @@ class WorkerLoop:
             self._last_reap = time.monotonic()
             if reaped := queue.reap_expired(self.factory, self.settings.max_attempts):
                 log.warning("requeued %d episodes with expired leases", reaped)
+            if reaped := jobs.reap(self.factory, self.settings.max_attempts):
+                log.warning("requeued %d jobs with expired leases", reaped)
             queue.heartbeat(self.factory, self.owner)
 
 

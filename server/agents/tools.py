@@ -16,6 +16,7 @@ import time
 import httpx
 import numpy as np
 
+from server.cli.client import JobTimeout, wait_for_job
 from server.errors import Invalid
 from server.runs.service import count_seeds
 
@@ -23,6 +24,7 @@ MAX_TEXT = 30_000
 LONG_LIST = 24
 POLL_SECONDS = 0.5
 RUN_TIMEOUT_SECONDS = 1800
+ANALYSIS_TIMEOUT_SECONDS = 120  # the job's wait for a worker, and the run's own wall clock (60 s)
 
 VERSION = {"type": "string", "description": "the version as submit_program named it, CELL@NUMBER"}
 TOOLS = [
@@ -148,7 +150,15 @@ class CellTools:
         return [text(json.dumps(_summarize(json.loads(data)), indent=1))]
 
     def run_analysis(self, code: str) -> list[dict]:
-        result = self._request("POST", f"/cells/{self.cell}/packs/analysis", json={"code": code}).json()
+        job = self._request("POST", f"/cells/{self.cell}/packs/analysis", json={"code": code}).json()
+        try:  # a worker runs it: wait for the job, a bounded time
+            job = wait_for_job(lambda path: self._request("GET", path).json(), job, poll=POLL_SECONDS,
+                               timeout=ANALYSIS_TIMEOUT_SECONDS)
+        except JobTimeout as exc:
+            raise ToolError(f"the analysis did not finish: {exc}") from None
+        if job["state"] == "failed":
+            raise ToolError(f"the analysis could not be run: {job['error']}")
+        result = job["result"]
         blocks = [text(f"exit: {result['exit_reason']}\n{result['output']}" + (f"\n{result['error']}" if result["error"]
                                                                               else ""))]
         return blocks + [image(base64.b64decode(i["png_base64"])) for i in result["images"]]

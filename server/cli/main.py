@@ -143,9 +143,11 @@ def cmd_demos_add(args) -> None:
         handle = path.open("rb")
     except OSError as exc:
         raise CliError(f"cannot read {path}: {exc.strerror}") from None
+    client = client_from(args, timeout=600)
     with handle:
-        result = client_from(args, timeout=600).post(f"/tasks/{args.task}/demonstrations", content=handle,
-                                                     headers={"content-type": "application/x-hdf5"})
+        job = client.post(f"/tasks/{args.task}/demonstrations", content=handle,
+                          headers={"content-type": "application/x-hdf5"})
+    result = wait_for_job(client, job, "distilling")["result"]
     if args.json:
         emit_json(result)
         return
@@ -246,6 +248,24 @@ def cmd_dev_run(args) -> None:
     if args.wait:
         run = wait_for_run(client, run["id"], args.poll)
     _print_run(run, args.json)
+
+
+JOB_STAGES = {"queued": 0, "leased": 1, "done": 2, "failed": 2}
+
+
+def wait_for_job(client: Client, job: dict, doing: str, poll: float = 0.5) -> dict:
+    """Wait for a job the server queued for its workers (an upload), showing its stage on stderr."""
+    bar = ProgressBar(2, unit="stages")
+    notes = {"queued": "(queued for a worker)", "leased": f"({doing} in a worker)", "done": "(done)",
+             "failed": "(failed)"}
+
+    def progress(current: dict) -> None:
+        bar.update(JOB_STAGES[current["state"]], notes[current["state"]])
+
+    try:
+        return client.wait_for_job(job, poll=poll, progress=progress)
+    finally:
+        bar.close()
 
 
 def wait_for_run(client: Client, run_id: int, poll: float) -> dict:

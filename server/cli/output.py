@@ -29,12 +29,12 @@ def _fmt(value) -> str:
 
 
 class ProgressBar:
-    def __init__(self, total: int, width: int = 30, stream=sys.stderr):
-        self.total, self.width, self.stream = max(total, 1), width, stream
+    def __init__(self, total: int, width: int = 30, stream=sys.stderr, unit: str = "episodes"):
+        self.total, self.width, self.stream, self.unit = max(total, 1), width, stream, unit
         self._last = None
 
     def update(self, done: int, note: str = "") -> None:
-        line = f"[{'#' * (self.width * done // self.total):<{self.width}}] {done}/{self.total} episodes {note}"
+        line = f"[{'#' * (self.width * done // self.total):<{self.width}}] {done}/{self.total} {self.unit} {note}"
         if line == self._last:
             return
         self._last = line

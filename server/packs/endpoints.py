@@ -1,23 +1,22 @@
 from __future__ import annotations
 
-import base64
 import hashlib
 import os
 import tempfile
-import threading
 from pathlib import Path
 
 from fastapi import APIRouter, Request
-from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
-from sqlalchemy import select
 
-from core.models.catalog import Cell
+from core.packs import UPLOADS
+from server.catalog.service import get_task
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import Invalid, TooLarge
+from server.jobs.schemas import JobOut
+from server.jobs.service import job_out
 from server.openapi import errors
 from server.packs import service
-from server.packs.schemas import AnalysisIn, AnalysisImage, AnalysisOut, DemonstrationOut, IngestOut, PackOut
+from server.packs.schemas import AnalysisIn, DemonstrationOut, PackOut
 
 router = APIRouter(tags=["demonstrations and packs"])
 
@@ -31,19 +30,22 @@ def _blobs(request: Request):
     return BlobStore(request.app.state.settings.data_dir)
 
 
-@router.post("/tasks/{task_id}/demonstrations", response_model=IngestOut, status_code=201,
+@router.post("/tasks/{task_id}/demonstrations", response_model=JobOut, status_code=202,
              responses=errors(403, 404, 413, 422), openapi_extra={"requestBody": {"required": True, "content": {
                  "application/x-hdf5": {"schema": {"type": "string", "format": "binary"}}}}})
-async def upload_demonstrations(task_id: str, request: Request, session: SessionDep, _: AdminDep):
-    """Upload an HDF5 file of demonstrations (robomimic/LIBERO layout); each becomes packs for the task's cells."""
+async def upload_demonstrations(task_id: str, request: Request, session: SessionDep, principal: AdminDep):
+    """Upload an HDF5 file of demonstrations (robomimic/LIBERO layout). The size and the HDF5 signature are
+    checked at once; the rest (reading, distilling each demonstration into packs for the task's cells) is a
+    job that a worker with the task's backend runs: poll GET /jobs/{id}."""
     settings = request.app.state.settings
+    get_task(session, task_id)  # a 404 before the body is read
     upload, sha256 = await _receive(request, settings.data_dir, settings.max_upload_bytes)
     try:
-        demonstrations = await run_in_threadpool(service.ingest, session, _blobs(request), task_id, upload, sha256)
-        cells = sorted(c.id for c in session.scalars(select(Cell)) if task_id in (c.demo_tasks or []))
-    finally:
-        upload.unlink(missing_ok=True)  # adopted into the store on success, discarded otherwise
-    return IngestOut(file_sha256=sha256, demonstrations=[DemonstrationOut.of(d) for d in demonstrations], cells=cells)
+        job = service.enqueue_ingest(session, principal, task_id, upload.name, sha256)
+    except BaseException:
+        upload.unlink(missing_ok=True)
+        raise
+    return job_out(session, _blobs(request), job)
 
 
 async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, str]:
@@ -51,7 +53,7 @@ async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, 
     declared = request.headers.get("content-length")
     if declared and declared.isdigit() and int(declared) > limit:
         raise TooLarge(f"the file is {declared} bytes; uploads may be {limit} bytes")
-    staging = Path(data_dir) / "uploads"
+    staging = Path(data_dir) / UPLOADS  # where the ingest job's worker reads it (the data directory is shared)
     staging.mkdir(parents=True, exist_ok=True)
     digest, size = hashlib.sha256(), 0
     fd, name = tempfile.mkstemp(dir=staging, suffix=".hdf5")
@@ -108,25 +110,14 @@ def pack_file(cell_id: str, sha256: str, path: str, request: Request, session: S
 
 
 MAX_ANALYSIS_CODE = 64 * 1024
-_analysis_lock = threading.Lock()  # one zygote serves the server's analysis runs, one at a time
 
 
-def _analysis_zygote(request: Request):
-    from sandbox.launcher import ZygoteClient
-
-    state = request.app.state
-    if getattr(state, "analysis_zygote", None) is None:
-        state.analysis_zygote = ZygoteClient(role="analysis")
-    return state.analysis_zygote
-
-
-@router.post("/cells/{cell_id}/packs/analysis", response_model=AnalysisOut, responses=errors(400, 404, 413, 422))
+@router.post("/cells/{cell_id}/packs/analysis", response_model=JobOut, status_code=202,
+             responses=errors(400, 404, 413, 422))
 def analyze_packs(cell_id: str, body: AnalysisIn, request: Request, session: SessionDep, principal: PrincipalDep):
     """Run Python on the cell's packs in the jail: they are the working directory (pack_0/, ...),
-    read-only. Printed output and images (show(array), or matplotlib figures) come back."""
+    read-only. A job that a worker runs: poll GET /jobs/{id}; its result holds the printed output and
+    the images (show(array), or matplotlib figures)."""
     if len(body.code.encode()) > MAX_ANALYSIS_CODE:
         raise TooLarge(f"analysis code may be {MAX_ANALYSIS_CODE} bytes")
-    with _analysis_lock:
-        result = service.analyze(session, principal, _blobs(request), cell_id, body.code, _analysis_zygote(request))
-    return AnalysisOut(exit_reason=result.exit_reason, output=result.output, error=result.error,
-                       images=[AnalysisImage(name=n, png_base64=base64.b64encode(png).decode()) for n, png in result.images])
+    return job_out(session, _blobs(request), service.enqueue_analysis(session, principal, cell_id, body.code))

@@ -1,0 +1,24 @@
+from __future__ import annotations
+
+from datetime import datetime
+
+from pydantic import BaseModel
+
+from server.packs.schemas import AnalysisOut, IngestOut
+
+
+class JobOut(BaseModel):
+    """Work a worker does for a request (a demonstration upload, an analysis run): poll GET /jobs/{id}
+    until `state` is done (then `result`) or failed (then `error`)."""
+
+    id: int
+    kind: str  # ingest | analysis
+    state: str  # queued | leased | done | failed
+    attempt: int
+    task: str | None
+    cell: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    error: str | None
+    result: IngestOut | AnalysisOut | None

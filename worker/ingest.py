@@ -1,0 +1,139 @@
+"""The ingest job: an uploaded demonstration file in, packs out. Read the HDF5 from the data directory,
+check that it records the task's environment, distill every demonstration in every variant, store the
+pack archives content-addressed, and (in the transaction that records the job's result, so exactly once)
+write the Demonstration and Pack rows and attach the packs to the cells whose arm calls for them.
+
+One pipeline: uploads (through this job), `encore packs build` and bench/packs.py all use `distill_file`."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from core import jobs
+from core.blobs import BlobStore
+from core.models.catalog import Cell, Task
+from core.models.packs import Demonstration, Pack
+from core.packs import DEMOS, PACKS, UPLOADS, attach
+from worker.distill import BUILDER_VERSION
+from worker.distill.pack import build_variants
+from worker.distill.reader import DemoFileError, read
+
+
+class Refused(Exception):
+    """The file itself is at fault: the job fails at once with this message, and nothing is stored."""
+
+
+def upload_path(blobs: BlobStore, name: str) -> Path:
+    if not name or "/" in name or name.startswith("."):
+        raise Refused(f"bad upload name {name!r}")
+    return blobs.root / UPLOADS / name
+
+
+def distill_file(path: Path, backend: str, env_name: str, intent: str, allowed_envs=None):
+    """Every demonstration of the file with its packs in every variant: [(demo, packs)]. Raises Refused
+    for a file that is not a usable demonstration file, or one of another environment."""
+    try:
+        demo_file = read(path, backend=backend)
+    except DemoFileError as exc:
+        raise Refused(f"not a usable demonstration file: {exc}") from None
+    allowed = set(allowed_envs or ()) | {env_name}
+    if demo_file.env_name and demo_file.env_name not in allowed:
+        raise Refused(f"the file records environment {demo_file.env_name!r}, but the task is {env_name!r}")
+    renderer = _renderer(backend, env_name, demo_file)
+    try:  # every pack is built before anything is stored
+        return demo_file, [(demo, _distill(demo_file, demo, intent, renderer)) for demo in demo_file.demos]
+    finally:
+        if renderer is not None:
+            renderer.close()
+
+
+def _renderer(backend: str, env_name: str, demo_file):
+    from worker.distill.render import StateRenderer, needs_replay
+
+    if not any(needs_replay(demo) for demo in demo_file.demos):
+        return None
+    return StateRenderer(backend, env_name)
+
+
+def _distill(demo_file, demo, intent: str, renderer):
+    try:
+        return build_variants(demo_file, demo, intent=intent, renderer=renderer)
+    except ValueError as exc:  # a demonstration the distiller cannot make a valid pack of
+        raise Refused(f"{demo.key}: {exc}") from None
+
+
+def run(factory, blobs: BlobStore, job: jobs.Claimed) -> bool:
+    """Execute an ingest job; True if this attempt recorded its result. Raises Refused (the file's
+    fault) or anything else (the worker's)."""
+    payload = job.payload
+    sha256 = payload["file_sha256"]
+    with factory() as session:
+        task = session.get(Task, job.task_id)
+        if task is None:
+            raise Refused(f"task {job.task_id!r} not found")
+        backend, env_name, intent = task.suite.backend, task.env_name, task.intent
+    upload = upload_path(blobs, payload["upload"])
+    source = upload if upload.exists() else blobs.path(DEMOS, sha256, ".hdf5")  # a previous attempt adopted it
+    if not source.exists():
+        raise FileNotFoundError(f"the uploaded file {payload['upload']} is gone")
+    _, built = distill_file(source, backend, env_name, intent, payload.get("allowed_envs"))
+    for _, packs in built:
+        for pack in packs:
+            blobs.put(PACKS, pack.archive, ".zip")  # content-addressed: harmless if this attempt loses
+    if source == upload:
+        _keep(blobs, upload, sha256)
+    arms = {arm: tuple(entry) for arm, entry in (payload.get("arms") or {}).items()}
+    try:
+        with factory() as session, session.begin():
+            if not jobs.holds(session, job):
+                return False
+            rows = [_store(session, job.task_id, demo, packs, sha256) for demo, packs in built]
+            session.flush()
+            attach(session, job.task_id, arms, BUILDER_VERSION)
+            cells = sorted(c.id for c in session.scalars(select(Cell)) if job.task_id in (c.demo_tasks or []))
+            result = {"file_sha256": sha256, "demonstrations": [r.id for r in rows], "cells": cells}
+            if not jobs.record_job_result(session, job, result):
+                raise _Lost()  # rolls the rows back with it
+    except _Lost:
+        return False
+    return True
+
+
+class _Lost(Exception):
+    pass
+
+
+def _keep(blobs: BlobStore, upload: Path, sha256: str) -> None:
+    """Copy the upload into the store as the demonstration file (the staged copy is removed when the job ends)."""
+    target = blobs.path(DEMOS, sha256, ".hdf5")
+    if not target.exists():
+        target.parent.mkdir(parents=True, exist_ok=True)
+        staging = target.with_suffix(f".{os.getpid()}.part")
+        shutil.copyfile(upload, staging)
+        os.replace(staging, target)
+
+
+def discard_upload(blobs: BlobStore, job: jobs.Claimed) -> None:
+    try:
+        upload_path(blobs, job.payload.get("upload", "")).unlink(missing_ok=True)
+    except Refused:
+        pass
+
+
+def _store(session: Session, task_id: str, demo, packs, file_sha256: str) -> Demonstration:
+    existing = session.scalar(select(Demonstration).where(Demonstration.file_sha256 == file_sha256,
+                                                          Demonstration.demo_key == demo.key))
+    if existing is not None:
+        return existing
+    row = Demonstration(task_id=task_id, file_sha256=file_sha256, demo_key=demo.key, steps=demo.length,
+                        has_images=bool(demo.images))
+    session.add(row)
+    for pack in packs:
+        row.packs.append(Pack(sha256=pack.sha256, variant=pack.variant, builder=BUILDER_VERSION,
+                              size=len(pack.archive)))
+    return row
