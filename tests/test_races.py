@@ -33,7 +33,7 @@ def live_url(settings, sessions):
     while not server.started:
         assert time.monotonic() < deadline and thread.is_alive(), "the test server did not start"
         time.sleep(0.05)
-    yield f"http://127.0.0.1:{core.config.port}"
+    yield f"http://127.0.0.1:{server.config.port}"
     server.should_exit = True
     thread.join(10)
 
