@@ -208,6 +208,7 @@ def test_an_admin_starts_an_agent_from_the_dashboard(server):
 
 
 def test_a_campaign_develops_cells_seals_them_and_prints_the_leaderboard(server):
+    used_before = api(server, "/cells/mw.pick-place.stock.k3").json()["development"]["episodes"]["used"]  # by MCP's test
     result = encore("campaign", "--suite", "metaworld", "--tasks", "mw.pick-place", "--axes", "stock",
                     "--arms", "k0,k3", "--model", "claude-sonnet-4-5-test", "--concurrency", "2", "--dev-episodes", "40",
                     "--dev-versions", "5", "--json", env=server)
@@ -218,5 +219,5 @@ def test_a_campaign_develops_cells_seals_them_and_prints_the_leaderboard(server)
         assert rows[cell]["output_tokens"] == 8 * OUTPUT_TOKENS
     assert "developing 2 cells, 2 at a time" in result.stderr and "sealing 2 frozen cells" in result.stderr
     budget = api(server, "/cells/mw.pick-place.stock.k3").json()["development"]  # the campaign's budget, per cell
-    assert budget["episodes"]["budget"] == 40 and budget["versions"]["budget"] == 5 and budget["episodes"]["used"] == 3
+    assert budget["episodes"]["budget"] == 40 and budget["versions"]["budget"] == 5 and budget["episodes"]["used"] == used_before + 3
     assert any(p["arm"] == "k0" and p["versus"] == "k3" for p in board["paired"])
