@@ -281,3 +281,27 @@ def test_the_same_program_on_the_same_seed_gives_the_same_trajectory(data_dir, r
     first, second = runner.run(spec), runner.run(spec)
     strip = lambda trace: [{k: v for k, v in e.items() if k not in ("ms", "frame")} for e in trace]  # noqa: E731
     assert first.steps == second.steps and strip(first.trace) == strip(second.trace)
+
+
+@needs_libero
+@pytest.mark.slow
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_demonstrations_become_packs_of_every_axis_of_the_task_by_a_libero_worker(
+        data_dir, tmp_path, client, keys, job_done, database_url):
+    from worker.demos import record
+    from tests.conftest import auth
+
+    task = next(t for t in builtin.TASKS if t.id == "lp.object.0")
+    path = tmp_path / "soup.hdf5"
+    record.record(task, 1, path, backend="libero", image_size=64)
+    response = client.post("/api/v1/tasks/lp.object.0/demonstrations", content=path.read_bytes(),
+                           headers={**auth(keys["admin"]), "content-type": "application/x-hdf5"})
+    job = job_done(response, keys["admin"])  # claimed by this environment's worker: the libero backend's
+    assert job["state"] == "done", job
+    admin = auth(keys["admin"])
+    for axis in ("stock", "pos", "task"):
+        assert len(client.get(f"/api/v1/cells/lp.object.0.{axis}.k1/packs", headers=admin).json()) == 1
+    brief = client.get("/api/v1/cells/lp.object.0.task.k1/brief", headers=admin).json()
+    assert brief["intent"] == "Pick the cream cheese and place it in the basket."
+    for needle in ("agentview", "robot0_eye_in_hand", "'cream cheese'", "robot0's base", "1 pack"):
+        assert needle in brief["text"], needle
