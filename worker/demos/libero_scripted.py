@@ -80,8 +80,9 @@ class _Scene:
         obj = self.inner.objects_dict.get(name) or self.inner.fixtures_dict.get(name)
         return _box(self.b, _subtree(self.b.model, self.b.model.body(obj.root_body).id))
 
-    def rim(self, name: str) -> np.ndarray:
-        """The top of a bowl's wall where it is nearest the robot (its outermost collision geoms, lowest x)."""
+    def rim(self, name: str) -> tuple[np.ndarray, float]:
+        """The top of a bowl's wall where it is nearest the robot's base (its outermost collision geoms), and
+        the heading from the base to the bowl: the jaw closes along it, across the wall there."""
         m, d = self.b.model, self.b.data
         obj = self.inner.objects_dict[name]
         bodies = _subtree(m, m.body(obj.root_body).id)
@@ -90,8 +91,10 @@ class _Scene:
         axis = centres[:, :2].mean(axis=0)
         radius = np.linalg.norm(centres[:, :2] - axis, axis=1)
         ring = centres[radius > 0.8 * radius.max()]
-        near = ring[np.argmin(ring[:, 0])]
-        return near + [RIM_INSET_M / 3, 0.0, 0.01]
+        near = ring[np.argmin(np.linalg.norm(ring[:, :2], axis=1))]
+        heading = math.atan2(axis[1], axis[0])
+        inward = np.array([math.cos(heading), math.sin(heading), 0.0])
+        return near + inward * (RIM_INSET_M / 3) + [0.0, 0.0, 0.004], heading  # 1.5 cm below the rim top
 
     def site(self, name: str) -> np.ndarray:
         return self.b._to_base(self.b.data.site(name).xpos.copy())[0]
@@ -159,8 +162,8 @@ def pick(b: LiberoBackend, scene: _Scene, name: str) -> np.ndarray:
     tool = b.eef()["pos"]
     b.move([tool[0], tool[1], max(tool[2], CARRY_Z_M)], DOWN)
     if min(size[0], size[1]) > RIM_WIDTH_M:  # a bowl: the fingers straddle the near wall of its rim
-        point = scene.rim(name)
-        R = _yaw_down(0.0)  # the jaw closes along x, across the wall
+        point, heading = scene.rim(name)
+        R = _yaw_down(heading)  # the jaw closes along the line from the base, across the wall
     else:
         point = np.array([centre[0], centre[1], max(hi[2] - GRASP_DEPTH_M, lo[2] + 0.015)])
         R = DOWN if size[1] <= size[0] else _yaw_down(0.0)  # close across the narrower side
