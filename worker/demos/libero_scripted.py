@@ -80,9 +80,10 @@ class _Scene:
         obj = self.inner.objects_dict.get(name) or self.inner.fixtures_dict.get(name)
         return _box(self.b, _subtree(self.b.model, self.b.model.body(obj.root_body).id))
 
-    def rim(self, name: str) -> tuple[np.ndarray, float]:
+    def rim(self, name: str, radial: bool = True) -> tuple[np.ndarray, float]:
         """The top of a bowl's wall where it is nearest the robot's base (its outermost collision geoms), and
-        the heading from the base to the bowl: the jaw closes along it, across the wall there."""
+        the heading from the base to the bowl: the jaw closes along it, across the wall there. Not radial:
+        where the wall is nearest along x, the jaw closing along x."""
         m, d = self.b.model, self.b.data
         obj = self.inner.objects_dict[name]
         bodies = _subtree(m, m.body(obj.root_body).id)
@@ -91,8 +92,8 @@ class _Scene:
         axis = centres[:, :2].mean(axis=0)
         radius = np.linalg.norm(centres[:, :2] - axis, axis=1)
         ring = centres[radius > 0.8 * radius.max()]
-        near = ring[np.argmin(np.linalg.norm(ring[:, :2], axis=1))]
-        heading = math.atan2(axis[1], axis[0])
+        near = ring[np.argmin(np.linalg.norm(ring[:, :2], axis=1) if radial else ring[:, 0])]
+        heading = math.atan2(axis[1], axis[0]) if radial else 0.0
         inward = np.array([math.cos(heading), math.sin(heading), 0.0])
         return near + inward * (RIM_INSET_M / 3) + [0.0, 0.0, 0.004], heading  # 1.5 cm below the rim top
 
@@ -161,20 +162,30 @@ def pick(b: LiberoBackend, scene: _Scene, name: str) -> np.ndarray:
     b.grip(JAW_OPEN_M)
     tool = b.eef()["pos"]
     b.move([tool[0], tool[1], max(tool[2], CARRY_Z_M)], DOWN)
-    if min(size[0], size[1]) > RIM_WIDTH_M:  # a bowl: the fingers straddle the near wall of its rim
-        point, heading = scene.rim(name)
-        R = _yaw_down(heading)  # the jaw closes along the line from the base, across the wall
+    if min(size[0], size[1]) > RIM_WIDTH_M:  # a bowl: the fingers straddle the near wall of its rim,
+        def grasps():                            # across it from the base, else along x (where it is now)
+            for radial in (True, False):
+                point, heading = scene.rim(name, radial)
+                yield point, _yaw_down(heading)
     else:
-        point = np.array([centre[0], centre[1], max(hi[2] - GRASP_DEPTH_M, lo[2] + 0.015)])
-        R = DOWN if size[1] <= size[0] else _yaw_down(0.0)  # close across the narrower side
-    b.move([point[0], point[1], point[2] + APPROACH_M], R)
-    b.move(point, R)
-    width = b.grip(0.0)
-    if width < 0.002:
-        raise _Failed(f"nothing in the jaw after grasping {name}")
-    lo, hi = scene.object_box(name)  # as held now
-    b.move([point[0], point[1], CARRY_Z_M], R)
-    return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]) - b.eef()["pos"] + [0.0, 0.0, CARRY_Z_M - point[2]]
+        def grasps():
+            point = np.array([centre[0], centre[1], max(hi[2] - GRASP_DEPTH_M, lo[2] + 0.015)])
+            yield point, DOWN if size[1] <= size[0] else _yaw_down(0.0)  # close across the narrower side
+    for point, R in grasps():
+        b.move([point[0], point[1], point[2] + APPROACH_M], R)
+        b.move(point, R)
+        if b.grip(0.0) < 0.002:
+            b.grip(JAW_OPEN_M)
+            b.move([point[0], point[1], point[2] + APPROACH_M], R)
+            continue
+        lo, hi = scene.object_box(name)  # as held now
+        b.move([point[0], point[1], CARRY_Z_M], R)
+        if b.gripper()["width"] < 0.002:  # slipped out on the way up
+            b.grip(JAW_OPEN_M)
+            continue
+        return np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]]) - b.eef()["pos"] \
+            + [0.0, 0.0, CARRY_Z_M - point[2]]
+    raise _Failed(f"nothing in the jaw after grasping {name}")
 
 
 def place(b: LiberoBackend, scene: _Scene, target: str, held: np.ndarray) -> None:
