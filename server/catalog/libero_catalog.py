@@ -9,13 +9,15 @@ own task, `<suite>:<index>`; the Task axis also brings its re-authored sentence.
 has demonstrations of its own: every cell of a task gets the stock task's packs (the cells' demo_tasks).
 
 FURTHER_AXES (`_lan`, paraphrased instructions; `_object`, replaced object appearance) and FURTHER_SUITES
-(`libero_10`, `libero_90`) ship with init states and run on the same backend; they are not cells unless
-asked for (`tasks(axes=..., suites=...)`), since the paper's headline table does not use them.
+(`libero_10`, `libero_90`, stock only) ship with init states and run on the same backend; they become cells
+with ENCORE_LIBERO_FURTHER=1 in the server's environment (or `tasks(axes=..., suites=...)`), for campaigns
+such as the paper's ablation on LIBERO-90 tasks; by default the catalog holds the paper's 90 pairs only.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from functools import cache
 from pathlib import Path
 
@@ -28,6 +30,7 @@ SUITES = {  # catalog suite id -> (LIBERO suite, name)
 FURTHER_SUITES = {"libero-10": ("libero_10", "LIBERO-10 (long-horizon)"), "libero-90": ("libero_90", "LIBERO-90")}
 AXES = {"stock": "", "pos": "_swap", "task": "_task"}  # the paper's three
 FURTHER_AXES = {"lan": "_lan", "object": "_object"}
+FURTHER = os.environ.get("ENCORE_LIBERO_FURTHER", "").lower() in ("1", "true", "yes")
 HORIZON = 600  # control steps (30 s): LIBERO's own evaluation limit
 CAMERAS = ["agentview", "robot0_eye_in_hand"]
 NOTES = (
@@ -57,14 +60,25 @@ def intent(sentence: str) -> str:
     return sentence[:1].upper() + sentence[1:] + ("" if sentence.endswith(".") else ".")
 
 
-def tasks(TaskDef, Axis, axes=AXES, suites=SUITES) -> list:
+def _default_axes() -> dict:
+    return AXES | FURTHER_AXES if FURTHER else AXES
+
+
+def _default_suites() -> dict:
+    return SUITES | FURTHER_SUITES if FURTHER else SUITES
+
+
+def tasks(TaskDef, Axis, axes=None, suites=None) -> list:
     """The catalog's TaskDefs (builtin's dataclasses are passed in: builtin imports this module)."""
+    axes, suites = axes or _default_axes(), suites or _default_suites()
     found = []
     for suite_id, (suite, _name) in suites.items():
         for entry in table()["suites"][suite]:
             index = entry["index"]
             axis_defs = {}
             for axis, suffix in axes.items():
+                if suite + suffix not in table()["suites"]:  # LIBERO-10 and -90: stock only
+                    continue
                 variant = table()["suites"][suite + suffix][index]
                 if not variant["init_states"]:
                     continue
@@ -74,7 +88,11 @@ def tasks(TaskDef, Axis, axes=AXES, suites=SUITES) -> list:
                     changed = variant["language"] != entry["language"]
                     axis_defs[axis] = Axis(intent=intent(variant["language"]) if changed else None,
                                                    env_name=f"{suite + suffix}:{index}")
-            objects = {phrase: [f"object:{name}"] for phrase, name in sorted(entry["objects"].items())}
+            named = dict(entry["objects"])
+            for axis, suffix in axes.items():  # the Object axis replaces objects: the oracle knows both names
+                if axis in axis_defs:
+                    named = {**table()["suites"][suite + suffix][index]["objects"], **named}
+            objects = {phrase: [f"object:{name}"] for phrase, name in sorted(named.items())}
             found.append(TaskDef(
                 task_id(suite_id, index), suite_id, f"{suite}:{index}", intent(entry["language"]), HORIZON,
                 list(CAMERAS), NOTES, objects, axis_defs,
@@ -82,7 +100,7 @@ def tasks(TaskDef, Axis, axes=AXES, suites=SUITES) -> list:
     return found
 
 
-def suite_defs(SuiteDef, suites=SUITES) -> list:
-    return [SuiteDef(suite_id, name, "libero",
-                             f"{name}: 10 tasks of LIBERO's {suite} suite with LIBERO-PRO's perturbed axes.")
-            for suite_id, (suite, name) in suites.items()]
+def suite_defs(SuiteDef, suites=None) -> list:
+    return [SuiteDef(suite_id, name, "libero", f"{name}: {len(table()['suites'][suite])} tasks of LIBERO's {suite} "
+                     f"suite{' with LIBERO-PRO' + chr(39) + 's perturbed axes' if suite_id in SUITES else ''}.")
+            for suite_id, (suite, name) in (suites or _default_suites()).items()]
