@@ -267,6 +267,39 @@ def test_the_scripted_demonstrator_succeeds_and_writes_libero_layout(data_dir, e
     assert set(demo.images) == {"agentview", "robot0_eye_in_hand"} and demo.images["agentview"].shape[1:] == (64, 64, 3)
     assert demo.arms["robot0"].gripper_width.max() > 0.07
 
+    # the same demonstration as LIBERO's own tools write it: its spellings, the hand in the world frame
+    import h5py
+
+    libero_path = tmp_path / "libero_layout.hdf5"
+    with h5py.File(path, "r") as ours, h5py.File(libero_path, "w") as theirs:
+        data = theirs.create_group("data")
+        data.attrs["env_args"] = json.dumps({"env_name": "Libero_Tabletop_Manipulation", "env_type": 1,
+                                             "env_kwargs": {"control_freq": 20}})
+        data.attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
+                                                 "language_instruction": "pick it up"})
+        data.attrs["bddl_file_name"] = "libero/libero/bddl_files/x.bddl"
+        group = data.create_group("demo_0")
+        source = ours["data/demo_0"]
+        group.attrs["model_file"] = source.attrs["model_file"]
+        for name in ("actions", "states", "rewards", "dones"):
+            group.create_dataset(name, data=source[name][()])
+        base = np.asarray(_base_position(source.attrs["model_file"]))
+        group.create_dataset("obs/ee_pos", data=source["obs/robot0_eef_pos"][()] + base)
+        group.create_dataset("obs/gripper_states", data=source["obs/robot0_gripper_qpos"][()])
+        group.create_dataset("obs/joint_states", data=source["obs/robot0_joint_pos"][()])
+        group.create_dataset("obs/agentview_rgb", data=source["obs/agentview_image"][()])
+    theirs = read(libero_path)
+    assert theirs.backend == "libero" and theirs.instruction == "pick it up"
+    assert np.allclose(theirs.demos[0].arms["robot0"].eef_pos, demo.arms["robot0"].eef_pos, atol=1e-9)
+    assert np.array_equal(theirs.demos[0].images["agentview"], demo.images["agentview"])  # turned upright too
+
+
+def _base_position(model_file) -> list[float]:
+    import re
+
+    text = model_file.decode() if isinstance(model_file, bytes) else str(model_file)
+    return [float(v) for v in re.search(r'<body name="robot0_base" pos="([^"]+)"', text).group(1).split()]
+
 
 @needs_libero
 @pytest.mark.slow

@@ -73,7 +73,8 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
         problem = _json_attr(data, "problem_info")
         # LIBERO's files say robosuite (env_type 1) like robosuite's own: they are told apart by what only
         # LIBERO writes (its task file's name, its problem's name, a libero_* environment)
-        backend = backend or _libero(data, env_args, problem) \
+        libero = _libero(data, env_args, problem) if env_args.get("env_type") in (None, 1) else None
+        backend = backend or libero \
             or getattr(backends.by_env_type(env_args.get("env_type")), "name", None) or problem.get("backend")
         if backend == "libero" and backend not in backends.available():
             raise DemoFileError("a LIBERO demonstration file: it is read in the LIBERO worker environment "
@@ -134,8 +135,37 @@ def _demo(group, key: str, backend: str) -> Demo:
         raise DemoFileError(f"{key} has neither robot observations nor states")
     images = _images(obs, len(actions)) if obs is not None else {}
     model = group.attrs.get("model_file")
-    return Demo(key=key, actions=actions, arms=arms, images=images, states=states,
-                model_file=_text(model) if model is not None else None)
+    model = _text(model) if model is not None else None
+    if backend == "libero" and obs is not None and "ee_pos" in obs and "robot0" in arms:
+        _libero_to_base(arms["robot0"], model, key)
+    return Demo(key=key, actions=actions, arms=arms, images=images, states=states, model_file=model)
+
+
+def _libero_to_base(signals: ArmSignals, model_file: str | None, key: str) -> None:
+    """LIBERO's own files keep the hand's position (obs/ee_pos) in the world frame: move it to robot0's base
+    frame, whose pose in that world is the demonstration's MJCF's `robot0_base` body (a child of the world)."""
+    import xml.etree.ElementTree as ET
+
+    if not model_file:
+        raise DemoFileError(f"{key}: a LIBERO file's ee_pos is in the world frame, and there is no model_file "
+                            "to find robot0's base in")
+    try:
+        world = ET.fromstring(model_file).find("worldbody")
+    except ET.ParseError as exc:
+        raise DemoFileError(f"{key}: its model_file is not MJCF ({exc})") from None
+    base = next((b for b in (world.findall("body") if world is not None else []) if b.get("name") == "robot0_base"), None)
+    if base is None:
+        raise DemoFileError(f"{key}: its model_file has no robot0_base body under the world")
+    position = np.array([float(v) for v in (base.get("pos") or "0 0 0").split()])
+    w, x, y, z = (float(v) for v in (base.get("quat") or "1 0 0 0").split())
+    n = float(np.sqrt(w * w + x * x + y * y + z * z))
+    w, x, y, z = w / n, x / n, y / n, z / n
+    rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    signals.eef_pos = (signals.eef_pos - position) @ rotation  # R^T (p - t), row by row
+    if not np.allclose(rotation, np.eye(3), atol=1e-9):  # LIBERO's bases stand unrotated; a turned one's
+        signals.eef_quat = None                           # orientations are not converted: leave them out
 
 
 def _find(obs, spellings: tuple[str, ...], arm: str, length: int) -> np.ndarray | None:
