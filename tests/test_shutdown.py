@@ -76,10 +76,17 @@ def program_running(server: LiveServer) -> int:
     program.write_text(SLEEPER)
     version = json.loads(encore("submit", str(program), "--cell", PICK_PLACE_CELL, "--json", env=server.env).stdout)
     run = json.loads(encore("dev-run", str(version["id"]), "--seeds", "51", "--json", env=server.env).stdout)
-    # a program runs in a child of a zygote, a grandchild of a worker
-    wait_until(lambda: any(children_of(z) for w in children_of(server.process.pid) for z in children_of(w)), 120,
-               "the program to start")
+    # a program runs below a worker's zygote (through its PID-namespace keeper), under its seccomp filter;
+    # the zygote's probe also forks short-lived children, which are not it
+    wait_until(lambda: any(jailed(pid) for pid in tree(server.process.pid)), 120, "the program to start")
     return episode_of(server, run["id"]).id
+
+
+def jailed(pid: int) -> bool:
+    try:
+        return "Seccomp:\t2" in Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
 
 
 def episode_of(server: LiveServer, run_id: int) -> Episode:
@@ -111,7 +118,7 @@ def test_sigterm_stops_the_server_its_workers_and_zygotes_and_hands_the_episode_
     try:
         episode_id = program_running(server)
         processes = workers_ready(server, 2)
-        assert len(processes) >= 6  # server, 2 workers, 2 zygotes, the program
+        assert len(processes) >= 6 and any(jailed(pid) for pid in processes)  # server, 2 workers, 2 zygotes, the program
         started = time.monotonic()
         server.process.send_signal(signal.SIGTERM)
         gone_within(processes, started)
