@@ -7,12 +7,13 @@ from server.dependencies import PrincipalDep, SessionDep
 from server.jobs.schemas import JobOut
 from server.jobs.service import get_job, job_out
 from server.openapi import errors
+from server.params import RowId
 
 router = APIRouter(tags=["jobs"])
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=errors(404))
-def read_job(job_id: int, request: Request, session: SessionDep, principal: PrincipalDep):
+def read_job(job_id: RowId, request: Request, session: SessionDep, principal: PrincipalDep):
     """A job's state; when done, its result (an upload's demonstrations and cells, an analysis run's
     output and images); when failed, why. An agent key sees only the jobs it started."""
     return job_out(session, BlobStore(request.app.state.settings.data_dir), get_job(session, principal, job_id))
