@@ -16,7 +16,7 @@ from worker.backends.base import Backend, EpisodeEnded
 from worker.backends.descriptor import Descriptor
 
 log = logging.getLogger("encore.backends")
-HELPERS = frozenset({"base", "cameras", "descriptor", "render"})  # modules of this package that are not backends
+HELPERS = frozenset({"base", "cameras", "descriptor", "motion", "render"})  # modules of this package that are not backends
 
 
 @cache

@@ -51,6 +51,7 @@ from scipy.spatial.transform import Rotation
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
 from worker.backends.descriptor import Descriptor
+from worker.backends.motion import angle_between, clip_norm, step_toward, target_point, turn_toward
 
 
 class _Quiet(logging.Filter):
@@ -374,14 +375,14 @@ class LiberoBackend(Backend):
             if R.shape != (3, 3) or not np.all(np.isfinite(R)):
                 raise ValueError("R must be a 3x3 rotation matrix (in the robot base frame) or None")
             R = Rotation.from_matrix(R).as_matrix()
-        goal_pos = self._to_world(_xyz(xyz))[0]
+        goal_pos = self._to_world(target_point(xyz))[0]
         goal_rot = self._hold[1] if R is None else self._to_world(np.zeros(3), R)[1]
         cmd_pos, cmd_rot = self._world_pose()[0], self._hold[1]
         best_pos = best_ang = np.inf
         since_best, path = 0, []
         for _ in range(MOVE_MAX_STEPS):
             pos, rot = self._world_pose()
-            pos_err, ang_err = float(np.linalg.norm(goal_pos - pos)), _angle(goal_rot, rot)
+            pos_err, ang_err = float(np.linalg.norm(goal_pos - pos)), angle_between(goal_rot, rot)
             if pos_err < MOVE_TOLERANCE_M and (R is None or ang_err < ROTATION_TOLERANCE_RAD):
                 break
             path = (path + [pos])[-(STALL_STEPS + 1):]
@@ -392,9 +393,9 @@ class LiberoBackend(Backend):
             if since_best >= STALL_STEPS and np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)) < STALL_PATH_M:
                 break
             remaining = float(np.linalg.norm(goal_pos - cmd_pos))
-            cmd_pos = _toward(cmd_pos, goal_pos, min(MAX_SPEED_M, max(RAMP_GAIN * remaining, MIN_SPEED_M)))
-            cmd_pos = pos + _clip_norm(cmd_pos - pos, MAX_LEAD_M)
-            cmd_rot = _turn_toward(cmd_rot, goal_rot, MAX_TURN_RAD)
+            cmd_pos = step_toward(cmd_pos, goal_pos, min(MAX_SPEED_M, max(RAMP_GAIN * remaining, MIN_SPEED_M)))
+            cmd_pos = pos + clip_norm(cmd_pos - pos, MAX_LEAD_M)
+            cmd_rot = turn_toward(cmd_rot, goal_rot, MAX_TURN_RAD)
             self._advance(lambda p=cmd_pos, r=cmd_rot: self._step(p, r))
         pos, rot = self._world_pose()
         residual = float(np.linalg.norm(goal_pos - pos))
@@ -494,31 +495,3 @@ class LiberoBackend(Backend):
 
     def close(self) -> None:
         """The environment stays built for the next episode of this task (live_env); nothing to free."""
-
-
-def _xyz(xyz) -> np.ndarray:
-    point = np.asarray(xyz, dtype=float)
-    if point.shape != (3,) or not np.all(np.isfinite(point)):
-        raise ValueError(f"a target is three finite numbers (x, y, z in metres), got {xyz!r}")
-    return point
-
-
-def _angle(Ra: np.ndarray, Rb: np.ndarray) -> float:
-    return float(np.arccos(np.clip((np.trace(Ra @ Rb.T) - 1) / 2, -1.0, 1.0)))
-
-
-def _toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:
-    gap = goal - current
-    distance = float(np.linalg.norm(gap))
-    return goal.copy() if distance <= step else current + gap * (step / distance)
-
-
-def _clip_norm(vector: np.ndarray, limit: float) -> np.ndarray:
-    norm = float(np.linalg.norm(vector))
-    return vector if norm <= limit else vector * (limit / norm)
-
-
-def _turn_toward(current: np.ndarray, goal: np.ndarray, step: float) -> np.ndarray:
-    turn = Rotation.from_matrix(goal @ current.T).as_rotvec()
-    angle = float(np.linalg.norm(turn))
-    return goal.copy() if angle <= step else Rotation.from_rotvec(turn * (step / angle)).as_matrix() @ current
