@@ -11,6 +11,7 @@ underscore). Every violation comes back with its line and column.
 from __future__ import annotations
 
 import ast
+import threading
 from dataclasses import asdict, dataclass, field
 
 from RestrictedPython.transformer import RestrictingNodeTransformer
@@ -199,16 +200,31 @@ def check(source: str) -> Verdict:
     if "\x00" in source:
         return Verdict([Violation("syntax", "program contains a NUL byte")])
     try:
-        tree = ast.parse(source, filename="policy.py")
+        tree = parse(source)
+        provenance, provenance_violations = _provenance(tree)
+        violations = _entry_point_violations(tree) + provenance_violations
+        policy = EncorePolicy()
+        policy.visit(parse(source))  # a tree of its own: RestrictedPython's visitor rewrites nodes
     except SyntaxError as exc:
         return Verdict([Violation("syntax", f"syntax error: {exc.msg}", exc.lineno, exc.offset)])
-    provenance, provenance_violations = _provenance(tree)
-    violations = _entry_point_violations(tree) + provenance_violations
-    policy = EncorePolicy()
-    policy.visit(ast.parse(source))  # a tree of its own: RestrictedPython's visitor rewrites nodes
+    except (RecursionError, MemoryError):  # CPython's parser reports deep nesting as either
+        return Verdict([Violation("nesting", "the program is nested too deeply to check (a long chain of operators "
+                                             "or brackets): split the expression into statements")])
     violations += policy.violations
     violations.sort(key=lambda v: (v.line or 0, v.column or 0))
     return Verdict(violations, provenance)
+
+
+# CPython before 3.12.1 keeps the AST constructor's recursion depth in interpreter-wide state
+# (gh-106905): when a collection during one thread's ast.parse runs Python code (a finalizer, a gc
+# callback) and another thread parses meanwhile, the first raises "SystemError: AST constructor
+# recursion depth mismatch". Every parse in this process goes through this lock.
+_PARSE_LOCK = threading.Lock()
+
+
+def parse(source: str) -> ast.Module:
+    with _PARSE_LOCK:
+        return ast.parse(source, filename="policy.py")
 
 
 def _provenance(tree: ast.Module) -> tuple[dict | None, list[Violation]]:
