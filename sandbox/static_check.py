@@ -215,8 +215,8 @@ def check(source: str) -> Verdict:
     return Verdict(violations, provenance)
 
 
-# CPython before 3.12.1 keeps the AST constructor's recursion depth in interpreter-wide state
-# (gh-106905): when a collection during one thread's ast.parse runs Python code (a finalizer, a gc
+# CPython 3.11 (this project's Python) keeps the AST constructor's recursion depth in interpreter-wide
+# state (ast_state.recursion_depth; cf. CPython gh-106905): when a collection during one thread's ast.parse runs Python code (a finalizer, a gc
 # callback) and another thread parses meanwhile, the first raises "SystemError: AST constructor
 # recursion depth mismatch". Every parse in this process goes through this lock.
 _PARSE_LOCK = threading.Lock()
