@@ -9,9 +9,10 @@ from datetime import datetime, timezone
 from fastapi import APIRouter, Request
 
 from sandbox.jail import missing_from
+from server.packs import service as packs
 from server.runs import monitoring
+from server.runs.visibility import released
 from web.access import page, signed_in
-from web.common import released
 from web.html import Safe, ago, badge, definition, esc, link, page as html_page, section, table, when
 
 router = APIRouter(include_in_schema=False)
@@ -62,6 +63,8 @@ def workers_page(request: Request):
                                                  lease_rows),
                         note="Of a sealed band only how many are leased: which seeds, and when, is released with it.")
 
+        body += _builtin_packs_section(session)
+
         failure_rows = []
         for x in monitoring.with_infrastructure_errors(session):
             last = x.episode.infra_errors[-1]
@@ -76,6 +79,23 @@ def workers_page(request: Request):
                              f"{settings.max_attempts} attempts. A sealed band's failures, even how many, are "
                              "released with the band.")
         return html_page("Workers and the queue", body, principal, active="/workers")
+
+
+def _builtin_packs_section(session) -> Safe:
+    progress = packs.builtin_progress(session)
+    if not progress.jobs:
+        return Safe("")
+    rows = []
+    for job in progress.jobs:
+        state = {"leased": f"recording on {job.lease_owner}", "queued": f"waiting for a {job.requires} worker"}
+        error = Safe(f'<details><summary>{esc((job.error or "")[:120])}</summary><pre class="small">'
+                     f'{esc(job.error or "")}</pre></details>') if job.error else "-"
+        rows.append([link(f"/tasks/{job.task_id}", job.task_id), job.id, state.get(job.state, job.state),
+                     job.attempt, when(job.started_at) if job.started_at else "-",
+                     when(job.finished_at) if job.finished_at else "-", error])
+    return section("Built-in packs", table(["task", "job", "state", "attempt", "started", "finished", "error"], rows),
+                   note=progress.line() + ". A fresh deployment records each built-in task's scripted "
+                        "demonstrations and distils them (record jobs); its k1/k3 cells' development waits for them.")
 
 
 def _attempt(episode, run) -> str:

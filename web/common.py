@@ -1,20 +1,28 @@
 """Pieces several pages share: a run's progress as the API reports it (server/runs/visibility.py: sealed
 runs show only how many episodes finished, development success only to whom it may be shown), run
-tables, version numbers."""
+tables, the cells table, version numbers, the blob store."""
 
 from __future__ import annotations
 
+from fastapi import Request
 from sqlalchemy.orm import Session
 
+from core.blobs import BlobStore
+from core.models.runs import Run
 from server.auth.service import Principal
 from server.errors import NotFound
+from server.leaderboard import service as leaderboard
 from server.programs import service as programs
-from core.models.runs import Run
 from server.runs.schemas import RunOut
-from server.runs.visibility import released, visible_run
+from server.runs.visibility import visible_run
 from web.html import Safe, badge, bar, esc, link, table, when
 
 STATE_KINDS = {"done": "good", "running": "running", "queued": "idle"}
+SEALED_STATES = {"released": "good", "running": "sealed", "frozen": "running", "not frozen": "idle"}
+
+
+def blob_store(request: Request) -> BlobStore:
+    return BlobStore(request.app.state.settings.data_dir)
 
 
 class VersionNumbers:
@@ -93,3 +101,16 @@ def seeds_text(seeds: list[int]) -> str:
     if start is not None:
         parts.append(f"{start}-{previous}" if previous != start else str(start))
     return ", ".join(parts)
+
+
+def cells_table(session, principal, cells) -> Safe:
+    results = {r.cell: r for r in leaderboard.cell_results(session, principal)}
+    rows = []
+    for cell in cells:
+        r = results.get(cell.id)
+        state = r.sealed_state if r else "not frozen"
+        rows.append([link(f"/cells/{cell.id}", cell.id), link(f"/tasks/{cell.task_id}", cell.task_id), cell.axis,
+                     cell.arm, r.versions if r else 0, f"v{r.frozen_version}" if r and r.frozen_version else "-",
+                     badge(state, SEALED_STATES.get(state, "")),
+                     f"{r.successes}/{r.episodes}" if r and r.successes is not None else "-"])
+    return table(["cell", "task", "axis", "arm", "versions", "frozen", "sealed", "sealed success"], rows, cls="cells")

@@ -16,7 +16,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, PlainTextResponse, StreamingResponse
 
 from sandbox.api_spec import CALLS
-from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS, BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS
 from server.catalog import service as catalog
 from server.errors import DomainError, NotFound
 from server.params import RowId, Seed
@@ -26,7 +26,7 @@ from server.runs.schemas import EpisodeDetail
 from server.runs.visibility import released, visible_episode, visible_frame, visible_run
 from web import charts
 from web.access import SignInRequired, page, principal_of, signed_in
-from web.common import VersionNumbers, live_events, progress, run_attrs, runs_table, seeds_text
+from web.common import VersionNumbers, blob_store, live_events, progress, run_attrs, runs_table, seeds_text
 from web.html import Safe, badge, bar, definition, esc, link, number, outcome_badge, page as html_page, section, table, when
 
 router = APIRouter(include_in_schema=False)
@@ -36,10 +36,6 @@ EVENTS_POLL_SECONDS = 0.5
 EVENTS_MAX_SECONDS = 600.0  # then the browser reconnects (retry below)
 EVENTS_KEEPALIVE_SECONDS = 15.0
 MEDIA_CACHE = "private, max-age=31536000, immutable"  # content-addressed, and behind the key
-
-
-def _blobs(request: Request) -> BlobStore:
-    return BlobStore(request.app.state.settings.data_dir)
 
 
 def _visible_episode(session, principal, run_id: int, seed: int):
@@ -307,7 +303,7 @@ def episode_video(run_id: RowId, seed: Seed, request: Request):
         e = _visible_episode(session, principal, run_id, seed)
         if not principal.is_admin:  # a scene camera sees what the program did not: for admins only
             raise NotFound(f"episode {seed} of run {run_id} has no video")
-        path = _blobs(request).path(VIDEOS, e.video or "", VIDEO_SUFFIX)
+        path = blob_store(request).path(VIDEOS, e.video or "", VIDEO_SUFFIX)
         if not e.video or not path.exists():
             raise NotFound(f"episode {seed} of run {run_id} has no video")
     return FileResponse(path, media_type=VIDEO_MEDIA_TYPE, headers={"Cache-Control": MEDIA_CACHE})
@@ -321,7 +317,7 @@ def episode_frame(run_id: RowId, seed: Seed, name: str, request: Request):
         sha = name.removesuffix(FRAME_SUFFIX)
         if not visible_frame(principal, e.run, e, sha):
             raise NotFound(f"episode {seed} of run {run_id} has no frame {sha[:16]}")
-        path = _blobs(request).path(FRAMES, sha, FRAME_SUFFIX)
+        path = blob_store(request).path(FRAMES, sha, FRAME_SUFFIX)
         if not path.exists():
             raise NotFound(f"frame {sha[:16]} is not stored")
     return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": MEDIA_CACHE})

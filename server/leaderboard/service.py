@@ -60,13 +60,7 @@ def _result(session: Session, cell: Cell) -> CellResult:
     numbers = dict(session.execute(select(ProgramVersion.id, ProgramVersion.number)
                                    .where(ProgramVersion.cell_id == cell.id)).all())
     sealed = next((r for r in runs if r.kind == "sealed"), None)
-    by_version: dict[int, list[int]] = defaultdict(lambda: [0, 0])
-    for run in (r for r in runs if r.kind == "dev"):
-        for episode in run.episodes:
-            if episode.state == "done":
-                tally = by_version[numbers[run.version_id]]
-                tally[0] += bool(episode.success)
-                tally[1] += 1
+    by_version = {numbers[version_id]: tally for version_id, tally in _dev_tallies(runs).items()}
     released = sealed is not None and sealed.finished_at is not None
     agents = list(session.scalars(select(AgentSession).where(AgentSession.cell_id == cell.id)))
     scored = [e for e in sealed.episodes if e.state == "done"] if released else []
@@ -85,6 +79,25 @@ def _result(session: Session, cell: Cell) -> CellResult:
         agent_hours=round(sum(a.hours or 0 for a in agents), 4) if agents else None,
         output_tokens=sum(a.output_tokens for a in agents) if agents else None,
     )
+
+
+def _dev_tallies(runs: list[Run]) -> dict[int, list[int]]:
+    """Version id -> [successes, episodes] over the finished development episodes of these runs."""
+    tallies: dict[int, list[int]] = defaultdict(lambda: [0, 0])
+    for run in (r for r in runs if r.kind == "dev"):
+        for episode in run.episodes:
+            if episode.state == "done":
+                tallies[run.version_id][0] += bool(episode.success)
+                tallies[run.version_id][1] += 1
+    return dict(tallies)
+
+
+def version_development(principal: Principal, cell: Cell, runs: list[Run]) -> dict[int, tuple[int | None, int]]:
+    """Version id -> (development successes, finished development episodes) of a cell's versions, the
+    successes None where this caller may not see them (server/runs/visibility.py)."""
+    shown = shows_dev_success(principal, cell)
+    return {version_id: (successes if shown else None, episodes)
+            for version_id, (successes, episodes) in _dev_tallies(runs).items()}
 
 
 def table(results: list[CellResult]) -> list[dict]:
@@ -142,6 +155,34 @@ def development(results: list[CellResult]) -> list[dict]:
     return summary
 
 
+def development_curves(results: list[CellResult]) -> dict[str, list[tuple[int, float]]]:
+    """Per arm, the mean development success of each cell's current program at version k (the paper's
+    Fig. 4a): a version without development episodes keeps its predecessor's rate, a cell past its last
+    version keeps its final one, and a cell none of whose versions up to k was run yet does not count."""
+    by_arm = defaultdict(list)
+    for r in results:
+        tallies = {k: v for k, v in r.dev_success_by_version.items() if v[1]}
+        if tallies:
+            by_arm[r.arm].append(tallies)
+    if not by_arm:
+        return {}
+    last = max(max(t) for rows in by_arm.values() for t in rows)
+    curves = {}
+    for arm, rows in sorted(by_arm.items()):
+        points = []
+        for k in range(1, last + 1):
+            rates = []
+            for tallies in rows:
+                measured = [v for v in tallies if v <= k]
+                if measured:
+                    successes, episodes = tallies[max(measured)]
+                    rates.append(successes / episodes)
+            if rates:
+                points.append((k, sum(rates) / len(rates)))
+        curves[arm] = points
+    return curves
+
+
 def _median(values):
     present = [v for v in values if v is not None]
     return statistics.median(present) if present else None
@@ -150,7 +191,7 @@ def _median(values):
 def leaderboard(session: Session, principal: Principal) -> dict:
     results = cell_results(session, principal)
     return {"cells": [asdict(r) for r in results], "table": table(results), "paired": paired(results),
-            "development": development(results)}
+            "development": development(results), "curves": development_curves(results)}
 
 
 CSV_COLUMNS = ["cell", "suite", "task", "axis", "arm", "sealed_state", "frozen_version", "successes", "episodes",
