@@ -37,6 +37,9 @@ class Settings(BaseSettings):
 
     max_upload_bytes: int = 1 << 30  # demonstration files
     episode_media: bool = True  # record each episode's video and captured frames
+    # On start, `encore serve` queues a record job for every built-in task whose cells draw on demonstrations
+    # and that has none yet: its workers record the scripted demonstrations and build the packs.
+    builtin_demos: bool = True
     agent_concurrency: int = 2  # agent sessions run at once by `encore serve`
 
     lease_seconds: float = 60.0

@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from core.models.catalog import Cell, Suite, Task
 from core.database import transaction, utcnow
+from core.packs import packs_ready
 from core.models.programs import ProgramVersion
 from core.models.runs import Episode, EpisodeState, Run, Worker
 
@@ -56,7 +57,8 @@ def fair_share() -> tuple:
 def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
           backends: Collection[str] | None = None) -> Job | None:
     """Lease the next episode; with `backends`, only one whose task runs on a backend this worker has
-    (a worker environment declares what it can run: LIBERO's, say, beside robosuite 1.5's)."""
+    (a worker environment declares what it can run: LIBERO's, say, beside robosuite 1.5's). A cell whose
+    packs are still being built (core/packs.py packs_ready) waits: its episodes stay queued until then."""
     now = utcnow()
     with transaction(factory) as session:
         runnable = select(Episode.id).join(Run, Episode.run_id == Run.id).join(Cell, Run.cell_id == Cell.id)
@@ -65,7 +67,7 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
                 .where(Suite.backend.in_(list(backends)))
         next_queued = (
             runnable
-            .where(Episode.state == EpisodeState.QUEUED)
+            .where(Episode.state == EpisodeState.QUEUED, packs_ready())
             .order_by(*fair_share(), Episode.id)
             .limit(1)
             .with_for_update(of=Episode, skip_locked=True)

@@ -41,7 +41,9 @@ def wait_for_job(url: str, key: str, response: httpx.Response, timeout: float = 
 class LiveServer:
     def __init__(self, directory: Path, database_url: str | None = None, workers: int = 2, **environment):
         self.directory = directory
-        self.env = {**os.environ, "ENCORE_DATA_DIR": str(directory / "data"), **environment}
+        # The built-in tasks' demonstrations are not recorded unless a test asks (ENCORE_BUILTIN_DEMOS=true).
+        self.env = {**os.environ, "ENCORE_DATA_DIR": str(directory / "data"), "ENCORE_BUILTIN_DEMOS": "false",
+                    **environment}
         self.env.pop("ENCORE_DATABASE_URL", None)
         if database_url:
             self.env["ENCORE_DATABASE_URL"] = database_url

@@ -1,5 +1,5 @@
-"""A worker process: claim an episode (else a job: a demonstration ingest or an analysis run), run it under a
-renewed lease, record its result, repeat."""
+"""A worker process: claim an episode (else a job: a demonstration ingest, a built-in task's demonstrations
+to record and ingest, or an analysis run), run it under a renewed lease, record its result, repeat."""
 
 from __future__ import annotations
 
@@ -62,7 +62,7 @@ def capabilities() -> dict[str, dict]:
     """What this worker's environment can run: each backend it can import, with the versions of what
     changes its results. Declared when the worker registers, and the claim takes only such work."""
     return {name: {package: version(package) for package in described.packages}
-            for name, described in sorted(available().items())}
+            for name, described in sorted(available().items()) if described.declared_here(os.environ)}
 
 
 def spec_for(job: queue.Job) -> EpisodeSpec:
@@ -127,7 +127,7 @@ class WorkerLoop:
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),
                               {"jail": self.runner.profile, "backends": self.capabilities,
-                               "jobs": ["ingest", "analysis"]})
+                               "jobs": ["ingest", "analysis", "record"]})
         log.info("worker %s ready; backends: %s; jail: %s", self.owner, ", ".join(self.capabilities),
                  "+".join(self.runner.profile))
         try:
@@ -189,6 +189,8 @@ class WorkerLoop:
             try:
                 if work.kind == "ingest":
                     recorded = ingest.run(self.factory, self.blobs, work)
+                elif work.kind == "record":
+                    recorded = ingest.run_record(self.factory, self.blobs, work)
                 elif work.kind == "analysis":
                     recorded = analysis.run_job(self.factory, self.blobs, self.analysis_zygote(), work)
                 else:

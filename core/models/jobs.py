@@ -15,13 +15,15 @@ class JobState:
     FAILED = "failed"  # the job's own fault (a bad file), or infrastructure after the allowed attempts
 
     FINISHED = (DONE, FAILED)
+    PENDING = (QUEUED, LEASED)
 
 
 class JobKind:
     INGEST = "ingest"  # an uploaded demonstration file -> demonstrations -> packs
     ANALYSIS = "analysis"  # an agent's analysis code on its cell's packs
+    RECORD = "record"  # a built-in task's scripted demonstrations recorded, then ingested (a fresh deployment's)
 
-    ALL = (INGEST, ANALYSIS)
+    ALL = (INGEST, ANALYSIS, RECORD)
 
 
 class Job(Base):

@@ -73,7 +73,21 @@ An images-only pack keeps the keyframe views alone; a raw pack keeps only the re
 (arrays/*.npy) and the action stream. Nothing in a pack says what a moment means."""
 
 
-def pack_lines(cell: Cell, packs: list[tuple[int, object]]) -> str:
+BUILDING = (
+    "This cell's packs are still being built: a worker is recording this task's demonstrations and distilling "
+    "them, which takes a few minutes on a fresh deployment. Read this brief again (or GET "
+    "/api/v1/cells/{cell_id}/packs) until it lists them. Development runs of this cell queued before then wait "
+    "for them: their episodes start once the packs are ready.")
+FAILED = (
+    "This cell's packs could not be built (an admin sees why on the dashboard's Workers page, and a restart "
+    "of the server tries again). Until they are, everything comes from what you measure in development.")
+
+
+def pack_lines(cell: Cell, packs: list[tuple[int, object]], state: str | None = None) -> str:
+    if not packs and state == "building":
+        return BUILDING.format(cell_id=cell.id)
+    if not packs and state == "failed":
+        return FAILED
     if not packs:
         return "This cell has no demonstrations: everything comes from what you measure in development."
     listed = "\n".join(f"- pack {position}: {pack.variant}, {pack.demonstration.steps} steps, sha256 {pack.sha256}"
@@ -97,11 +111,12 @@ def development_lines(cell: Cell) -> str:
             f"GET /api/v1/cells/{cell.id} shows what is left. {feedback}")
 
 
-def render(cell: Cell, packs: list[tuple[int, object]] = ()) -> str:
+def render(cell: Cell, packs: list[tuple[int, object]] = (), packs_state: str | None = None) -> str:
+    """`packs_state`: why a cell that draws on demonstrations has none yet ("building", "failed")."""
     task = cell.task
     return TEMPLATE.format(
         cell_id=cell.id, intent=cell.intent, notes=task.notes, cameras=", ".join(task.cameras),
         horizon=task.horizon, max_bytes=MAX_SOURCE_BYTES, api=api_reference(), budgets=budget_lines(cell.budgets),
-        dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi, packs=pack_lines(cell, list(packs)),
+        dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi, packs=pack_lines(cell, list(packs), packs_state),
         development=development_lines(cell),
     )

@@ -6,7 +6,7 @@ from server.catalog import brief, development, service
 from server.catalog.schemas import BriefOut, CellOut, DevelopmentIn, DevelopmentOut, TaskOut
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.openapi import errors
-from server.packs.service import packs_of
+from server.packs.service import packs_of, packs_state
 
 router = APIRouter(tags=["catalog"])
 
@@ -49,5 +49,5 @@ def get_brief(cell_id: str, session: SessionDep, principal: PrincipalDep):
     packs = packs_of(session, cell.id)
     return BriefOut(cell=cell.id, intent=cell.intent, cameras=cell.task.cameras, horizon=cell.task.horizon,
                     dev_seeds=(cell.dev_seed_lo, cell.dev_seed_hi), budgets=cell.budgets,
-                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs),
+                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs, packs_state(session, cell)),
                     development=DevelopmentOut.of(development.development(session, cell)))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import logging
 import signal
+import threading
+import time
 
 import uvicorn
 
@@ -11,12 +13,14 @@ from server.agents.runner import AgentRunner
 from server.app import create_app
 from server.auth.service import create_key, has_admin
 from server.catalog.service import sync_builtin
+from server.packs.service import builtin_progress, enqueue_builtin_recordings
 from core.config import Settings
 from core.database import make_engine, make_sessionmaker, transaction, upgrade
 from worker.executors import make_executor
 
 log = logging.getLogger("encore.serve")
 HTTP_GRACE_SECONDS = 2  # open requests and event streams get this long; the workers' grace follows
+PROGRESS_SECONDS = 5.0
 
 
 def prepare(settings: Settings) -> str | None:
@@ -27,6 +31,9 @@ def prepare(settings: Settings) -> str | None:
     factory = make_sessionmaker(make_engine(url))
     with transaction(factory) as session:
         sync_builtin(session)
+        if settings.builtin_demos and (queued := enqueue_builtin_recordings(session)):
+            log.info("queued %d record jobs: the built-in tasks' demonstrations, recorded and distilled into packs "
+                     "by the workers", len(queued))
         if has_admin(session):
             return None
         _key, plaintext = create_key(session, "admin", [], name="first admin (created by encore serve)")
@@ -54,6 +61,7 @@ def serve(settings: Settings) -> None:
     signal.signal(signal.SIGTERM, _exit_on_signal)
     try:
         executor = make_executor(settings).start()
+        threading.Thread(target=report_builtin_packs, args=(settings,), name="builtin-packs", daemon=True).start()
         agents = AgentRunner(settings, f"http://127.0.0.1:{settings.port}", settings.agent_concurrency).start()
         uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info",
                     timeout_graceful_shutdown=HTTP_GRACE_SECONDS)
@@ -64,6 +72,25 @@ def serve(settings: Settings) -> None:
             agents.stop()
         if executor is not None:
             executor.stop()
+
+
+def report_builtin_packs(settings: Settings, every: float = PROGRESS_SECONDS) -> None:
+    """Print how the built-in packs' record jobs stand whenever that changes, until all have finished."""
+    factory, last = make_sessionmaker(make_engine(settings.resolved_database_url())), None
+    while True:
+        try:
+            with factory() as session:
+                progress = builtin_progress(session)
+                line = progress.line() if progress.jobs else None
+        except Exception:  # a busy database: try again at the next tick
+            log.exception("reading the built-in packs' progress failed")
+            line, progress = last, None
+        if line and line != last:
+            print(line, flush=True)
+            last = line
+        if progress is not None and progress.finished:
+            return
+        time.sleep(every)
 
 
 def _exit_on_signal(signum, _frame) -> None:

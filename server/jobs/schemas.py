@@ -12,7 +12,7 @@ class JobOut(BaseModel):
     until `state` is done (then `result`) or failed (then `error`)."""
 
     id: int
-    kind: str  # ingest | analysis
+    kind: str  # ingest | analysis | record (a built-in task's demonstrations, recorded then ingested)
     state: str  # queued | leased | done | failed
     attempt: int
     task: str | None

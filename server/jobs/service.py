@@ -28,7 +28,7 @@ def get_job(session: Session, principal: Principal, job_id: int) -> Job:
 def job_out(session: Session, blobs: BlobStore, job: Job) -> JobOut:
     result = None
     if job.state == JobState.DONE and job.result is not None:
-        result = (_ingest_result(session, job.result) if job.kind == JobKind.INGEST
+        result = (_ingest_result(session, job.result) if job.kind in (JobKind.INGEST, JobKind.RECORD)
                   else _analysis_result(blobs, job.result))
     return JobOut(id=job.id, kind=job.kind, state=job.state, attempt=job.attempt, task=job.task_id, cell=job.cell_id,
                   created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,

@@ -85,10 +85,13 @@ def list_packs(cell_id: str, session: SessionDep, principal: PrincipalDep):
     return [PackOut.of(position, pack) for position, pack in service.cell_packs_for(session, principal, cell_id)]
 
 
-@router.get("/cells/{cell_id}/packs.zip", response_class=Response, responses=errors(404))
+@router.get("/cells/{cell_id}/packs.zip", response_class=Response, responses=errors(404, 409))
 def download_cell_packs(cell_id: str, request: Request, session: SessionDep, principal: PrincipalDep):
-    """Every pack of the cell in one archive: pack_<i>/ directories and a manifest."""
+    """Every pack of the cell in one archive: pack_<i>/ directories and a manifest. A cell without packs
+    is no archive: 409 while its packs are still being built (try again later), 404 if it has none."""
     packs = service.cell_packs_for(session, principal, cell_id)
+    if not packs:
+        service.refuse_empty_archive(session, cell_id)
     data = service.cell_archive(_blobs(request), cell_id, packs)
     return Response(data, media_type="application/zip",
                     headers={"Content-Disposition": f'attachment; filename="{cell_id}-packs.zip"'})
