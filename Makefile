@@ -1,7 +1,7 @@
 # The two commands the README starts with. Both install what they need first.
 # ENCORE_LIBERO=1 (or an existing .venv-libero) adds LIBERO's worker environment: `make serve` then starts
 # LIBERO workers beside the others, and `make test` runs the LIBERO tests in it.
-.PHONY: serve test bench
+.PHONY: serve test bench container-test
 
 LIBERO := $(if $(filter 1,$(ENCORE_LIBERO)),.venv-libero/.bootstrapped,$(wildcard .venv-libero/.bootstrapped))
 LIBERO_TESTS ?= -m "not slow"
@@ -22,3 +22,7 @@ test: .venv/.bootstrapped $(LIBERO)
 
 .venv-libero/.bootstrapped: pyproject.toml scripts/bootstrap scripts/libero-requirements.txt
 	scripts/bootstrap --libero-only
+
+# The image built and tested as a containerized deployment (docker or podman; about 15 minutes here).
+container-test:
+	scripts/container-test
