@@ -72,7 +72,7 @@ LIVE_ENVS = int(os.environ.get("ENCORE_LIBERO_LIVE_ENVS", "1"))  # built environ
 CAMERAS = ("agentview", "robot0_eye_in_hand")
 VISUAL_GEOM_GROUPS = (0, 1, 0, 0, 0, 0)  # robosuite: 0 collision, 1 visual
 BASE_BODY = "robot0_base"
-SNAPSHOT_VERSION = 1
+SNAPSHOT_VERSION = 2  # 2: objects on fixtures sampled with the fixtures at the origin (seeded_reset)
 RESEED_STRIDE = 1_000_003  # a dev seed whose state equals a published one is re-drawn with seed + k * this
 MAX_RESEEDS = 5
 FIXTURE_BODY = {"main_table": "table"}  # BDDL fixtures whose body is the arena's
@@ -168,7 +168,14 @@ class LiveEnv:
         self.model.body_quat[ids] = quat
 
     def seeded_reset(self, seed: int) -> None:
-        """The task's own reset with np.random seeded: fixtures and objects placed, robot and controller reset."""
+        """The task's own reset with np.random seeded: fixtures and objects placed, robot and controller reset.
+
+        The fixtures go back to the origin first, as a freshly loaded model has them: LIBERO's site sampler
+        (an object on a fixture's region, e.g. a bowl on the stove) adds the fixture's sampled pose to the
+        site's world position, so after a soft reset the previous pose would count twice (the bowl in the air)."""
+        ids = [self._body_id(self.env.env.fixtures_dict[name].root_body) for name in self.fixtures]
+        self.model.body_pos[ids] = 0.0
+        self.model.body_quat[ids] = (1.0, 0.0, 0.0, 0.0)
         saved = np.random.get_state()
         try:
             np.random.seed(seed)
@@ -219,12 +226,14 @@ def _equals_published(state: np.ndarray, published: np.ndarray) -> bool:
 def dev_snapshot(live: LiveEnv, seed: int) -> dict:
     """The stored state of development seed `seed` of this task: read back (hash checked), or generated once."""
     path = snapshot_dir() / f"{live.suite_name}-{live.index}-{seed}.npz"
+    snap = {}
     if path.exists():
         with np.load(path, allow_pickle=False) as f:
             snap = {key: f[key] for key in f.files}
+    if snap and int(snap["version"]) == SNAPSHOT_VERSION:  # an older version's is made again
         xml = gzip.decompress(snap["model_xml_gz"].tobytes())
         sha = _digest(snap["state"], snap["fixture_pos"], snap["fixture_quat"], xml, int(snap["sampler_seed"]))
-        if sha != str(snap["sha256"]) or int(snap["version"]) != SNAPSHOT_VERSION:
+        if sha != str(snap["sha256"]):
             raise ValueError(f"development snapshot {path} is corrupt (its sha256 does not match its content)")
         return {"state": snap["state"], "fixture_pos": snap["fixture_pos"], "fixture_quat": snap["fixture_quat"],
                 "sampler_seed": int(snap["sampler_seed"]), "sha256": sha}
