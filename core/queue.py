@@ -139,6 +139,17 @@ def record_result(factory: sessionmaker[Session], job: Job, result: dict) -> boo
         return written
 
 
+def record_video(factory: sessionmaker[Session], job: Job, sha256: str) -> bool:
+    """Attach the episode's video, which the worker draws after recording the result (worker/video.py), to the
+    result of this attempt; False if the episode holds another attempt's result by now."""
+    with transaction(factory) as session:
+        return session.execute(
+            update(Episode)
+            .where(Episode.id == job.episode_id, Episode.attempt == job.attempt, Episode.state == EpisodeState.DONE)
+            .values(video=sha256)
+        ).rowcount == 1
+
+
 def record_infra_failure(factory: sessionmaker[Session], job: Job, error: str, max_attempts: int) -> bool:
     """The worker, not the program, failed: requeue the episode, or fail it after max_attempts."""
     with transaction(factory) as session:

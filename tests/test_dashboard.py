@@ -369,10 +369,11 @@ def test_the_worker_records_a_playable_video_and_the_captured_frames(tmp_path, e
     runner = EpisodeRunner(media=store)
     try:
         res = runner.run(episode_spec(example_source, seed=51))
+        sha256, seconds = runner.store_video()  # after the result, as the worker does
     finally:
         runner.close()
-    assert res.success and res.exit_reason == "returned" and res.video and res.timing["video"] > 0
-    path = store.path(video.VIDEOS, res.video, video.VIDEO_SUFFIX)
+    assert res.success and res.exit_reason == "returned" and sha256 and seconds > 0 and res.timing["video"] > 0
+    path = store.path(video.VIDEOS, sha256, video.VIDEO_SUFFIX)
     capture = cv2.VideoCapture(str(path))
     frames = []
     while True:

@@ -232,6 +232,15 @@ class WorkerLoop:
         result.environment["worker_backends"] = self.capabilities or {}  # what the worker that ran it carried
         if lease.lost or not queue.record_result(self.factory, job, result.as_dict()):
             log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
+            return
+        self.attach_video(job)
+
+    def attach_video(self, job: queue.Job) -> None:
+        """The episode's video, drawn and encoded once its result is recorded: off the episode's path."""
+        sha256, seconds = self.runner.store_video()
+        if sha256 is not None:
+            queue.record_video(self.factory, job, sha256)
+            log.info("episode %s: video in %.2f s", job.episode_id, seconds)
 
     def jail_refusal(self, job: queue.Job) -> str | None:
         """Why this worker's jail may not run the job, if it may not."""

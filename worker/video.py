@@ -7,8 +7,10 @@ The video is WebM/VP8: OpenCV's FFmpeg build here has no H.264 encoder (its 'avc
 open) and its MPEG-4 Part 2 ('mp4v') output does not play in Chromium; VP8 in WebM plays in every
 browser. Frames come every FRAME_INTERVAL_S of simulated time (5 a second), 160x160, so the video
 plays at the episode's own pace. A frame costs ~10-20 ms of llvmpipe rendering whatever its size
-(drawing dominates, not pixels), ten times a Meta-World control step: the rate is what keeps the cost
-modest. ENCORE_EPISODE_MEDIA=false turns recording off.
+(drawing dominates, not pixels), ten times a Meta-World control step; so during the episode only the
+simulator's pose state is copied at those instants (microseconds), and the frames are drawn from the
+copies and encoded after the episode's result is recorded (the worker then attaches the video to it).
+ENCORE_EPISODE_MEDIA=false turns recording off.
 
 Also `python -m worker.video start-frames` (a JSON list on stdin), which the dashboard runs to render
 a task's start frame per axis out of its own process.
@@ -22,9 +24,11 @@ import os
 import sys
 import tempfile
 import time
+import weakref
 from pathlib import Path
 
 import cv2
+import mujoco
 import numpy as np
 
 from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_SUFFIX, VIDEOS, BlobStore  # noqa: F401 (the layout)
@@ -40,6 +44,8 @@ MAX_VIDEO_FRAMES = 900
 MAX_STORED_CAPTURES = 60
 JPEG_QUALITY = 85
 FOURCC = "VP80"
+# What a video frame is drawn from: the joints' positions and the mocap bodies' poses (kinematics follow).
+POSE_STATE = mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
 
 def scene_rig(backend: Backend, size: int) -> CameraRig:
     rig = CameraRig(backend.model, backend.data, base_body=None, size=size)
@@ -57,8 +63,10 @@ def upright(backend: Backend, rgb: np.ndarray) -> np.ndarray:
 
 
 class Recorder:
-    """Installed on a backend for one episode: a scene-camera frame every few control steps (through
-    the backend's step hook) and a copy of each frame the program captures (through the session's)."""
+    """Installed on a backend for one episode: the simulator's pose state every few control steps (a copy
+    of a few hundred numbers, through the backend's step hook) and a copy of each frame the program
+    captures (through the session's). Nothing is drawn during the episode: `store_video` draws the scene
+    camera's frames from those states and encodes them afterwards, once the episode's result is recorded."""
 
     def __init__(self, backend: Backend, size: int = VIDEO_SIZE):
         self.backend, self.size = backend, size
@@ -66,59 +74,96 @@ class Recorder:
         interval = backend.descriptor.video_interval_s or FRAME_INTERVAL_S  # a heavy scene may ask for fewer
         self.every = max(1, round(interval / backend.control_period))
         self.fps = 1.0 / (self.every * backend.control_period)
-        self.frames: list[np.ndarray] = []
+        self.states: list[np.ndarray] = []
         self.captures: list[tuple[int, np.ndarray]] = []  # (trace index, rgb)
-        self.seconds = 0.0  # rendering, encoding and storing
+        self.seconds = 0.0  # on the episode's path: copying states and frames, storing the frames
+        self.video_seconds = 0.0  # after it: drawing, encoding and storing the video
         self.failure: str | None = None
-        self._rig: CameraRig | None = None
         self._last_step: int | None = None
         if self.camera is not None:
             backend.step_hook = self._on_step
-            self._grab()
+            self._snapshot()
 
     def _on_step(self, backend: Backend) -> None:
         if backend.steps % self.every == 0:
-            self._grab()
+            self._snapshot()
 
-    def _grab(self) -> None:
-        if self.failure is not None or len(self.frames) >= MAX_VIDEO_FRAMES:
+    def _snapshot(self) -> None:
+        if len(self.states) >= MAX_VIDEO_FRAMES:
             return
         started = time.perf_counter()
-        try:
-            if self._rig is None:
-                self._rig = scene_rig(self.backend, self.size)
-            self.frames.append(upright(self.backend, self._rig.rgb(self.camera)))
-            self._last_step = self.backend.steps
-        except Exception as exc:  # a video is never worth an episode
-            self.failure = f"{type(exc).__name__}: {exc}"
-            log.warning("episode video disabled: %s", self.failure)
-        finally:
-            self.seconds += time.perf_counter() - started
+        model = self.backend.model
+        state = np.empty(mujoco.mj_stateSize(model, POSE_STATE))
+        mujoco.mj_getState(model, self.backend.data, state, POSE_STATE)
+        self.states.append(state)
+        self._last_step = self.backend.steps
+        self.seconds += time.perf_counter() - started
 
     def on_capture(self, trace_index: int, frame: dict) -> None:
         if len(self.captures) < MAX_STORED_CAPTURES:
             self.captures.append((trace_index, np.array(frame["rgb"], dtype=np.uint8, copy=True)))
 
     def finish(self) -> None:
-        """The last frame shows the end state; then the backend is let go."""
+        """The last state shows the end of the episode; then the backend is let go of."""
         if self.camera is not None and self._last_step != self.backend.steps:
-            self._grab()
+            self._snapshot()
         self.backend.step_hook = None
 
-    def store(self, store: BlobStore, trace: list[dict]) -> str | None:
-        """Write the captured frames (their hashes into the trace) and the video; the video's sha256."""
+    def store_captures(self, store: BlobStore, trace: list[dict]) -> None:
+        """Write the captured frames, their hashes into the trace (before the result is recorded)."""
         started = time.perf_counter()
         try:
             for index, rgb in self.captures:
                 if index < len(trace) and trace[index].get("call") == "capture":
                     trace[index]["frame"] = store.put(FRAMES, encode_jpeg(rgb), FRAME_SUFFIX)
-            data = encode_video(self.frames, self.fps) if self.frames else None
-            return store.put(VIDEOS, data, VIDEO_SUFFIX) if data else None
         except Exception as exc:
-            log.warning("episode media not stored: %s: %s", type(exc).__name__, exc)
-            return None
+            log.warning("captured frames not stored: %s: %s", type(exc).__name__, exc)
         finally:
             self.seconds += time.perf_counter() - started
+
+    def store_video(self, store: BlobStore) -> str | None:
+        """Draw the video from the recorded states, encode and store it; its sha256. The backend's model must
+        still be the episode's (before the world is reset for another episode)."""
+        started = time.perf_counter()
+        try:
+            frames = self.frames()
+            data = encode_video(frames, self.fps) if frames else None
+            return store.put(VIDEOS, data, VIDEO_SUFFIX) if data else None
+        except Exception as exc:  # a video is never worth an episode
+            log.warning("episode video not stored: %s: %s", type(exc).__name__, exc)
+            return None
+        finally:
+            self.video_seconds += time.perf_counter() - started
+
+    def frames(self) -> list[np.ndarray]:
+        """The scene camera's view of each recorded state, drawn on a scratch copy of the simulator's data."""
+        if not self.states:
+            return []
+        model, data, rig = _scene_view(self.backend, self.size)
+        frames = []
+        for state in self.states:
+            mujoco.mj_setState(model, data, state, POSE_STATE)
+            mujoco.mj_forward(model, data)
+            frames.append(upright(self.backend, rig.rgb(self.camera)))
+        return frames
+
+
+# A backend's scene camera, kept with the backend for as long as it lives (a warm world's next episode
+# draws with the same rig): its model, a scratch MjData the video's states are loaded into, and the rig.
+_scene_views: "weakref.WeakKeyDictionary[Backend, tuple]" = weakref.WeakKeyDictionary()
+
+
+def _scene_view(backend: Backend, size: int) -> tuple:
+    view = _scene_views.get(backend)
+    if view is None or view[0] is not backend.model or view[2].size != size:
+        data = mujoco.MjData(backend.model)
+        rig = CameraRig(backend.model, data, base_body=None, size=size)
+        groups = backend.descriptor.visual_geom_groups
+        if groups is not None:
+            rig.renderer.option.geomgroup[:] = groups
+            rig.renderer.option.sitegroup[:] = 0
+        view = _scene_views[backend] = (backend.model, data, rig)
+    return view
 
 
 def encode_jpeg(rgb: np.ndarray) -> bytes:

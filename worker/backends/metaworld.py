@@ -50,6 +50,7 @@ ARM_JOINTS = [f"right_j{i}" for i in range(7)]
 class MetaWorldBackend(Backend):
     descriptor = DESCRIPTOR
     control_period = DESCRIPTOR.control_period
+    resettable = True
 
     def __init__(self, env_name: str, seed: int, *, horizon: int, cameras: list[str], scene: dict):
         unknown = set(scene) - {"layout"}
@@ -59,7 +60,8 @@ class MetaWorldBackend(Backend):
         if key not in ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE:
             raise ValueError(f"unknown Meta-World task {env_name!r}")
         self.env = ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE[key](seed=seed)  # one frozen layout per seed
-        if scene.get("layout") == "pos":
+        self._relocated = scene.get("layout") == "pos"
+        if self._relocated:
             _relocate_object(self.env)
         self.env.reset()
         super().__init__(horizon=min(horizon, self.env.max_path_length), cameras=cameras)
@@ -67,6 +69,25 @@ class MetaWorldBackend(Backend):
         self._grip_command = -1.0
         self._rig: CameraRig | None = None
         self._rigs: dict[int, CameraRig] = {}  # for render_state, by image size
+        self._sag = np.zeros(3)
+
+    def reset(self, seed: int, horizon: int) -> None:
+        """The constructor draws the seed's layout in its first reset from NumPy's global generator seeded
+        with the seed (its own __init__ draws nothing from it), then freezes it: the same draw, the same resets."""
+        outer = np.random.get_state()
+        np.random.seed(seed)
+        try:
+            self.env._freeze_rand_vec = False
+            self.env.reset()
+        finally:
+            self.env._freeze_rand_vec = True
+            np.random.set_state(outer)
+        self.env.seed(seed)
+        if self._relocated:
+            _relocate_object(self.env)
+        self.env.reset()
+        self._new_episode(min(horizon, self.env.max_path_length))
+        self._grip_command = -1.0
         self._sag = np.zeros(3)
 
     # --- sensing -------------------------------------------------------------------------------

@@ -90,6 +90,9 @@ LAYOUT_SHIFTS_M: dict[str, tuple[float, float]] = {
     "TwoArmHandover": (0.20, 0.0),  # along the table: across it (y) the hammer falls off
 }
 LAYOUTS = ("pos",)
+# Tasks whose model itself is drawn from the seed (robosuite 1.5.2: Lift's cube size, the handover's hammer):
+# another seed needs another model, so these are rebuilt for every episode rather than reset.
+MODEL_FROM_SEED = frozenset({"Lift", "TwoArmHandover"})
 
 CONTROL_FREQ = 20
 MOVE_TOLERANCE_M = 0.003
@@ -184,12 +187,14 @@ class RobosuiteBackend(Backend):
             control_freq=CONTROL_FREQ, horizon=horizon, hard_reset=False, ignore_done=True, seed=seed,
             **kwargs,
         )
+        self._ranges = []  # (sampler, default x and y ranges, the layout's): the constructor drew with the defaults
         if layout == "pos" and env_name != "PickPlaceCan":
             dx, dy = LAYOUT_SHIFTS_M[env_name]
             for sampler in _samplers(self.env.placement_initializer):
                 if hasattr(sampler, "x_range"):
-                    sampler.x_range = [v + dx for v in sampler.x_range]
-                    sampler.y_range = [v + dy for v in sampler.y_range]
+                    self._ranges.append((sampler, (sampler.x_range, sampler.y_range),
+                                         ([v + dx for v in sampler.x_range], [v + dy for v in sampler.y_range])))
+            self._use_ranges(1)
         self.env.reset()  # make() leaves positions uncomputed (no mj_forward); this also applies the layout
         self.model, self.data = self.env.sim.model._model, self.env.sim.data._data
 
@@ -220,6 +225,30 @@ class RobosuiteBackend(Backend):
         self._rig: CameraRig | None = None
         self._state_rigs: dict[int, CameraRig] = {}  # render_state's, by image size
         self._model_file: str | None = None  # the MJCF loaded now, once asked for (render_state)
+
+    @property
+    def resettable(self) -> bool:
+        return self.env_name not in MODEL_FROM_SEED and self._model_file is None
+
+    def reset(self, seed: int, horizon: int) -> None:
+        """A fresh build draws from env.rng (which the placement samplers and the robots' joint noise share)
+        twice: in robosuite's constructor, with the samplers' default ranges, and in our first env.reset().
+        The generator is reseeded in place, and the same two draws are made."""
+        if not self.resettable:
+            raise NotImplementedError(f"{self.env_name} is rebuilt for every episode")
+        self.env.rng.bit_generator.state = np.random.default_rng(seed).bit_generator.state
+        self._use_ranges(0)
+        self.env.reset()
+        self._use_ranges(1)
+        self.env.horizon = horizon
+        self.env.reset()
+        self._new_episode(horizon)
+        self.seed = seed
+        self._hold = [self._world_pose(i) for i in range(len(self._parts))]
+
+    def _use_ranges(self, which: int) -> None:
+        for sampler, *ranges in self._ranges:
+            sampler.x_range, sampler.y_range = (list(r) for r in ranges[which])
 
     # --- frames --------------------------------------------------------------------------------
     def _base(self) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,102 @@
+"""Warm worlds: a world reset to a seed is in the very state a fresh build for that seed starts in, and the
+same motions take both along the same trajectory, bit for bit; a world whose model is drawn from the seed
+is rebuilt. And the episode video, drawn after the result is recorded, is attached to it."""
+
+import numpy as np
+import pytest
+
+from core.blobs import BlobStore
+from core.models.runs import EpisodeState
+from tests.conftest import episode_spec
+from tests.test_worker import drain, episodes, queue_run
+from worker import video
+from worker.backends import make_backend
+from worker.episode import EpisodeRunner
+from worker.main import WorkerLoop
+from worker.worlds import Worlds, world_key
+
+CASES = [
+    ("metaworld", "pick-place-v3", {}, ["corner"]),
+    ("metaworld", "drawer-open-v3", {"layout": "pos"}, ["corner"]),
+    ("robosuite", "Stack", {"layout": "pos"}, ["agentview"]),
+]
+
+
+def state(world) -> np.ndarray:
+    """The simulator's state, and where every body is (a layout may move a body of the model itself)."""
+    d = world.data
+    return np.concatenate([[d.time], d.qpos, d.qvel, d.act, d.ctrl, d.mocap_pos.ravel(), d.mocap_quat.ravel(),
+                           d.xpos.ravel()])
+
+
+def trajectory(world) -> np.ndarray:
+    """The states along a few motions and grips, from where the world starts."""
+    states = [state(world)]
+    start = world.eef()["pos"]
+    for offset in ([0.03, 0.0, 0.04], [0.0, 0.02, 0.0]):
+        world.move(start + np.array(offset))
+        states.append(state(world))
+    world.grip(0.0)
+    states.append(state(world))
+    return np.concatenate(states)
+
+
+@pytest.mark.parametrize("backend,env_name,scene,cameras", CASES)
+def test_a_warm_world_reset_to_a_seed_moves_as_a_fresh_one(backend, env_name, scene, cameras):
+    fresh = make_backend(backend, env_name, 52, horizon=500, cameras=cameras, scene=scene)
+    try:
+        expected = trajectory(fresh)
+    finally:
+        fresh.close()
+    worlds = Worlds()
+    try:
+        world, warm = worlds.take(backend, env_name, 51, horizon=500, cameras=cameras, scene=scene)
+        assert not warm
+        first_start = state(world)
+        trajectory(world)  # another seed's episode leaves the world somewhere else
+        worlds.give_back(world, world_key(backend, env_name, scene, cameras))
+        again, warm = worlds.take(backend, env_name, 52, horizon=500, cameras=cameras, scene=scene)
+        assert warm and again is world and again.steps == 0
+        assert not np.array_equal(first_start, state(again))  # another seed, another layout
+        np.testing.assert_array_equal(trajectory(again), expected)
+        assert again.steps > 0
+    finally:
+        worlds.close()
+
+
+def test_a_world_whose_model_comes_from_the_seed_is_rebuilt():
+    worlds = Worlds()
+    try:
+        world, _ = worlds.take("robosuite", "Lift", 51, horizon=100, cameras=["agentview"], scene={})
+        assert not world.resettable  # the cube's size is drawn from the seed when the model is made
+        worlds.give_back(world, world_key("robosuite", "Lift", {}, ["agentview"]))
+        again, warm = worlds.take("robosuite", "Lift", 52, horizon=100, cameras=["agentview"], scene={})
+        assert not warm and again is not world
+        again.close()
+    finally:
+        worlds.close()
+
+
+def test_an_episode_on_a_warm_world_is_the_episode_on_a_new_one(runner, example_source):
+    runner.worlds.close()  # none kept from other tests: the first episode builds its world
+    strip = lambda result: [{k: v for k, v in t.items() if k != "ms"} for t in result.trace]  # noqa: E731
+    built = runner.run(episode_spec(example_source, seed=53))
+    runner.run(episode_spec(example_source, seed=52))
+    reset = runner.run(episode_spec(example_source, seed=53))
+    assert (built.environment["world"], reset.environment["world"]) == ("built", "reset")
+    assert strip(built) == strip(reset) and (built.steps, built.success) == (reset.steps, reset.success)
+
+
+def test_the_worker_attaches_the_video_after_recording_the_result(settings, sessions, runner):
+    loop = WorkerLoop(settings, name="video-worker")
+    media = BlobStore(settings.data_dir)
+    loop.runner = EpisodeRunner(runner.zygote, media=media)  # the session's zygote (closed with the session)
+    try:
+        run_id = queue_run(sessions, "def run(api):\n    api.move(api.eef()['pos'])\n    api.grip(0.0)\n", [51])
+        assert drain(loop) == 1
+    finally:
+        loop.runner.worlds.close()
+    (episode,) = episodes(sessions, run_id)
+    assert episode.state == EpisodeState.DONE and episode.video
+    assert media.path(video.VIDEOS, episode.video, video.VIDEO_SUFFIX).stat().st_size > 0
+    assert episode.timing["video"] < 0.05  # on the episode's path: state copies only, no drawing
