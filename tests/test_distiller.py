@@ -80,7 +80,7 @@ def test_variants(pick_place_demos):
     demo_file = read(pick_place_demos)
     images = build(demo_file, demo_file.demos[0], intent=INTENT, variant="images")
     body = pack_json(images)
-    assert set(body) == {"schema", "builder", "variant", "intent", "cameras", "keyframes"}
+    assert set(body) == {"schema", "builder", "variant", "intent", "cameras", "images", "keyframes"}
     assert all(set(k) == {"t", "views"} for k in body["keyframes"])
     assert not any(name.endswith((".npy",)) or name.startswith("strips/") for name in images.files)
     raw = build(demo_file, demo_file.demos[0], intent=INTENT, variant="raw")

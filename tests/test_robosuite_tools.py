@@ -15,12 +15,16 @@ import zipfile
 import numpy as np
 import pytest
 import robosuite
+from robosuite.controllers import load_composite_controller_config
 from robosuite.scripts.collect_human_demonstrations import gather_demonstrations_as_hdf5
 from robosuite.wrappers import DataCollectionWrapper
 
 from tests.conftest import auth
 
-CONFIG = {"env_name": "Lift", "robots": ["Panda"]}
+# what collect_human_demonstrations makes its env with, and writes as env_info: the Panda's default
+# controller (OSC_POSE taking deltas in the base frame, scaled to 5 cm and 0.5 rad)
+CONFIG = {"env_name": "Lift", "robots": ["Panda"],
+          "controller_configs": load_composite_controller_config(controller=None, robot="Panda")}
 EPISODES = 2
 GAIN = 10.0  # proportional gain of the scripted operator, in action units per metre
 
@@ -118,6 +122,31 @@ def test_the_replayed_end_effector_path_is_what_robosuite_observed(collected, fu
         assert path["t"][:3] == [0, 5, 10]
         assert min(errors) < 0.003  # robosuite observes one physics substep behind
         assert np.abs(widths - observed["width"][path["t"]]).max() < 0.003
+
+
+def test_the_packs_actions_replayed_through_act_reproduce_what_robosuite_observed(collected, full_packs):
+    """robosuite's delta commands, expressed as the absolute act() poses that its controller formed from
+    them, drive our backend from the same state along the same path."""
+    from worker.backends.robosuite import RobosuiteBackend
+    from worker.distill.reader import read
+
+    demo = read(collected["path"], backend="robosuite").demos[0]
+    pack = next(p for p in full_packs if json.loads(p["state_path.json"])["t"][-1] == demo.length - 1)
+    actions = np.load(io.BytesIO(pack["actions.npy"]))
+    assert "converted from the file's OSC_POSE delta commands (base frame)" in json.loads(pack["pack.json"])["actions"]["meaning"]
+    path = json.loads(pack["state_path.json"])
+    backend = RobosuiteBackend("Lift", 0, horizon=demo.length + 5, cameras=[], scene={})
+    try:
+        backend.load_state(demo.states[0], demo.model_file)
+        reached = [backend.eef()["pos"]]
+        for row in actions[:-1]:
+            backend.act(row.tolist())
+            reached.append(backend.eef()["pos"])
+    finally:
+        backend.close()
+    error = np.linalg.norm(np.array(reached)[path["t"]] - np.array(path["arms"]["robot0"]["eef_pos"]), axis=1)
+    print(f"robosuite tools (delta, base frame) replay path error: {1000 * error.max():.3f} mm")
+    assert error.max() < 0.005
 
 
 def test_the_pack_holds_the_close_its_views_and_the_keyframe_states(full_packs):

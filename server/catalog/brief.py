@@ -67,10 +67,17 @@ directory per pack, and a manifest. A pack holds:
                    and the file of every camera view
   events.json      each gripper open and close: step, time, arm, and the jaw-width signal around it
   state_path.json  every 5th step: each arm's end-effector pose, jaw width and joints, units declared
-  actions.npy      the complete action stream, (steps x action size); pack.json describes its components
+  actions.npy      the complete action stream as `api.act()` commands, one row per control step, that
+                   reproduce the demonstration from its first state; pack.json names each component's
+                   meaning, unit and frame (where a file's controller has no act() equivalent, the stream is
+                   left out and pack.json says why)
   keyframes/*.png  the camera views at each keyframe; strips/*.png the frames around each gripper event
-An images-only pack keeps the keyframe views alone; a raw pack keeps only the recorded arrays
-(arrays/*.npy) and the action stream. Nothing in a pack says what a moment means."""
+Every number is in the API's own terms, whoever recorded the file: positions in the robot base frame as
+`api.eef()` reports them, quaternions (w, x, y, z) as `api.eef()` gives them, jaw widths as
+`api.gripper()` reports them, images as `api.capture()` returns them (so a pixel of a keyframe view is that
+pixel of the camera, scaled to the image size). An images-only pack keeps the keyframe views alone; a raw pack
+keeps only the recorded arrays (arrays/*.npy) and the action stream. Nothing in a pack says what a moment
+means."""
 
 
 BUILDING = (

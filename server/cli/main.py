@@ -105,19 +105,20 @@ def cmd_packs_build(args) -> None:
     """Distill demonstration files locally, printing each pack's content hash."""
     from server.catalog.builtin import backend_of, task_by_id
     from worker.distill.pack import build
-    from worker.distill.reader import DemoFileError, read
     from worker.distill.render import StateRenderer, needs_replay
+    from worker.ingest import Refused, read_for_task
 
     try:
         task = task_by_id(args.task)
     except ValueError as exc:
         raise CliError(str(exc)) from None
+    axis_envs = sorted({a.env_name for a in task.axes.values() if a.env_name})  # as the upload's job is given them
     renderer, packs = None, []
     try:
         for path in args.files:
-            try:
-                demo_file = read(Path(path), backend=backend_of(task))
-            except DemoFileError as exc:
+            try:  # the upload's own check: recorded for this task's simulator and environment (or an axis's)
+                demo_file = read_for_task(Path(path), backend_of(task), task.env_name, axis_envs)
+            except Refused as exc:
                 raise CliError(f"{path}: {exc}") from None
             for demo in demo_file.demos:
                 if needs_replay(demo) and renderer is None:

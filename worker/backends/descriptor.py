@@ -28,6 +28,13 @@ class Descriptor:
     task_demo_cameras: dict[str, tuple[str, ...]] = field(default_factory=dict)  # by env_name, where a task has more
     packages: tuple[str, ...] = ()  # whose versions change results (recorded with each result)
     video_interval_s: float | None = None  # simulated seconds between episode-video frames (None: video's default)
+    # act() takes per arm an absolute tool pose in robot0's base frame and a grip command (robosuite's
+    # family), which a file's controller commands are converted to (worker/distill/actions.py); False: act()
+    # takes the simulator's one action space, as files store it (Meta-World)
+    act_poses: bool = False
+    # the arm controller (robosuite's controller_configs form) whose commands our own demonstrator records
+    demo_controller: dict | None = None
+
 
     def backend_class(self):
         return _load(self.implementation)

@@ -19,7 +19,9 @@ DESCRIPTOR = Descriptor(
     demo_cameras=("corner", "topview", "gripperPOV"),
     scene_camera="corner",
     upright_turns=2,  # the corner cameras are mounted upside down
-    action_components=("dx (1.0 = 1 cm)", "dy (1.0 = 1 cm)", "dz (1.0 = 1 cm)", "grip effort (-1 open .. +1 close)"),
+    action_components=tuple(f"d{axis}: the hand's mocap target moved along the robot base frame's {axis} axis, "
+                            "1.0 = 1 cm, relative to where it is" for axis in "xyz")
+    + ("grip: the jaw's actuator effort, -1 opens .. +1 closes",),
     gripper_component=3,
     jaw_open_m=0.0943,  # its finger joints measure closure: pad-to-pad distance open, measured on 3.1.1
     packages=("mujoco", "metaworld", "gymnasium", "numpy"),

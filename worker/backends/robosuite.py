@@ -133,6 +133,9 @@ DESCRIPTOR = Descriptor(
     scene_camera="frontview",
     visual_geom_groups=VISUAL_GEOM_GROUPS,
     packages=("mujoco", "robosuite", "numpy"),
+    act_poses=True,
+    # what env.step takes from our backend, and so what our demonstrator records: absolute world-frame poses
+    demo_controller={"type": "OSC_POSE", "input_type": "absolute", "input_ref_frame": "world"},
 )
 
 

@@ -1,6 +1,8 @@
 """Writing demonstrations in the robomimic / LIBERO HDF5 layout.
 
-    data                attrs: env_args (JSON: env_name, env_type, env_kwargs), total, env, problem_info
+    data                attrs: env_args (JSON: env_name, type (robomimic's EnvType), env_kwargs, with the
+                        arm controller the actions command as controller_configs), total, env, problem_info,
+                        macros_image_convention ("opengl", as LIBERO writes it)
       demo_0            attrs: num_samples, model_file (MJCF), seed
         actions         (T, A)
         states          (T, 1 + nq + nv): time, qpos, qvel (robosuite's flattened MjSimState)
@@ -50,8 +52,11 @@ def write(path: Path, *, backend: str, env_name: str, env_kwargs: dict, instruct
           episodes: list[Episode]) -> None:
     with h5py.File(path, "w") as f:
         data = f.create_group("data")
-        data.attrs["env_args"] = json.dumps({"env_name": env_name, "env_type": descriptor(backend).env_type,
-                                             "env_kwargs": env_kwargs})
+        described = descriptor(backend)
+        if described.demo_controller is not None:  # what the recorded actions command, as robosuite declares it
+            env_kwargs = {"controller_configs": described.demo_controller, **env_kwargs}
+        data.attrs["env_args"] = json.dumps({"env_name": env_name, "type": described.env_type, "env_kwargs": env_kwargs})
+        data.attrs["macros_image_convention"] = "opengl"  # images bottom row first, as robosuite renders them
         data.attrs["env"] = env_name
         data.attrs["problem_info"] = json.dumps({"language_instruction": instruction, "backend": backend})
         data.attrs["total"] = sum(len(e) for e in episodes)

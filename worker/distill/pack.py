@@ -5,7 +5,8 @@ Layout of a full pack (documented for agents in the brief):
                         the event table's and state path's file names, the action stream's description
     events.json         the gripper-event table: step, time, arm, open|close, the width signal around it
     state_path.json     every 5th step: each arm's end-effector pose, jaw width, joints; units declared
-    actions.npy         the complete action stream, (T, A) float64
+    actions.npy         the complete action stream as api.act() commands, (T, A) float64 (left out, with the
+                        reason in pack.json, where the file's controller has no act() equivalent)
     keyframes/*.png     every camera view at each keyframe
     strips/*.png        tiled frames spanning about 1.5 s around each gripper event, per camera
     manifest.json       every file with its size and SHA-256
@@ -26,6 +27,7 @@ import numpy as np
 
 from worker import backends
 from worker.distill import BUILDER_VERSION
+from worker.distill.actions import for_pack
 from worker.distill.reader import ArmSignals, Demo, DemoFile
 from worker.distill.signals import GripperEvent, gripper_events, keyframes
 
@@ -40,9 +42,14 @@ ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 
 UNITS = {
     "t": "control step (0-based)", "time_s": "seconds since the demonstration began",
-    "eef_pos": "metres, robot base frame", "eef_quat": "unit quaternion as recorded (w, x, y, z)",
-    "gripper_width": "metres between the fingers", "joints": "radians", "width": "metres between the fingers",
+    "eef_pos": "metres: the tool point in the robot base frame, as api.eef()['pos'] reports it",
+    "eef_quat": "unit quaternion (w, x, y, z): the tool frame's rotation in the robot base frame, as api.eef()['quat'] "
+                "reports it",
+    "gripper_width": "metres between the pads, as api.gripper()['width'] reports it",
+    "joints": "radians, the arm's joint positions", "width": "metres between the pads, as api.gripper()['width'] "
+                                                             "reports it",
 }
+IMAGES = "upright (row 0 at the top), as api.capture() returns the camera's image"
 
 
 class StateReplay:
@@ -116,7 +123,7 @@ def _distilled(demo_file: DemoFile, demo: Demo, intent: str, variant: str, rende
             row |= {"time_s": _r(t * period), "selected_by": reasons, "state": _state(demo, t)}
         keyframe_rows.append(row)
     pack = {"schema": SCHEMA, "builder": BUILDER_VERSION, "variant": variant, "intent": intent,
-            "cameras": cameras, "keyframes": keyframe_rows}
+            "cameras": cameras, "images": IMAGES, "keyframes": keyframe_rows}
     if variant == "full":
         files["events.json"] = _json({"units": {k: UNITS[k] for k in ("t", "time_s", "width")},
                                       "events": [_event_row(demo, e, period) for e in events]})
@@ -125,13 +132,15 @@ def _distilled(demo_file: DemoFile, demo: Demo, intent: str, variant: str, rende
                 path = f"strips/e{index:02d}_{event.arm}_{event.kind}_{cam}.png"
                 files[path] = _png(np.concatenate([views[t][cam] for t in strip_steps[index]], axis=1))
         files["state_path.json"] = _json(_state_path(demo, period))
-        files["actions.npy"] = _npy(demo.actions)
+        commands, description = _act_commands(demo_file, demo)
+        if commands is not None:
+            files["actions.npy"] = _npy(commands)
         pack |= {
             "arms": arms, "control_period_s": _r(period), "steps": demo.length, "units": UNITS,
             "events": "events.json", "state_path": "state_path.json",
             "strips": [{"event": i, "steps": strip_steps[i], "views": {
                 cam: f"strips/e{i:02d}_{e.arm}_{e.kind}_{cam}.png" for cam in cameras}} for i, e in enumerate(events)],
-            "actions": _action_description(demo_file, demo, arms),
+            "actions": description,
         }
     files["pack.json"] = _json(pack)
     return files
@@ -194,19 +203,17 @@ def _state_columns(demo: Demo, arm: str, steps: list[int]) -> dict:
     return columns
 
 
-def _action_description(demo_file: DemoFile, demo: Demo, arms: list[str]) -> dict:
-    components = list(backends.descriptor(demo_file.backend).action_components or []) or None
-    if components is None or len(components) != demo.actions.shape[1]:  # described per arm
-        per_arm = demo.actions.shape[1] // len(arms)
-        components = [f"{arm} {name}" for arm in arms
-                      for name in [f"arm command {i}" for i in range(per_arm - 1)] + ["grip (-1 open .. +1 close)"]]
-    return {"file": "actions.npy", "shape": list(demo.actions.shape), "dtype": "float64", "components": components,
-            "control_period_s": _r(demo_file.control_period)}
+def _act_commands(demo_file: DemoFile, demo: Demo) -> tuple[np.ndarray | None, dict]:
+    return for_pack(demo_file.backend, demo_file.producer, demo.actions, demo.arms, demo.model_file,
+                    demo_file.control_period)
 
 
 # --- the raw variant --------------------------------------------------------------------------------
 def _raw(demo_file: DemoFile, demo: Demo, intent: str) -> dict[str, bytes]:
-    files = {"actions.npy": _npy(demo.actions)}
+    files = {}
+    commands, description = _act_commands(demo_file, demo)
+    if commands is not None:
+        files["actions.npy"] = _npy(commands)
     arrays = {}
     for arm, signals in sorted(demo.arms.items()):
         for name in ("eef_pos", "eef_quat", "gripper_width", "joints"):
@@ -217,8 +224,7 @@ def _raw(demo_file: DemoFile, demo: Demo, intent: str) -> dict[str, bytes]:
                 arrays[path] = {"arm": arm, "signal": name, "units": UNITS[name], "shape": list(values.shape)}
     files["pack.json"] = _json({"schema": SCHEMA, "builder": BUILDER_VERSION, "variant": "raw", "intent": intent,
                                 "steps": demo.length, "control_period_s": _r(demo_file.control_period),
-                                "arrays": arrays, "actions": _action_description(demo_file, demo,
-                                                                                 sorted(demo.arms) or ["robot0"])})
+                                "arrays": arrays, "actions": description})
     return files
 
 

@@ -1,9 +1,12 @@
-"""Reading demonstrations from robomimic / LIBERO HDF5 files, whichever key spellings they use.
+"""Reading demonstrations from robomimic / LIBERO HDF5 files, whichever key spellings they use, into the
+API's own terms: each arm's tool position in robot0's base frame and its rotation as (w, x, y, z) there,
+as `api.eef()` reports them, the jaw width as `api.gripper()` reports it, and images upright (row 0 at
+the top, as `api.capture()` returns them). Which conversions a file needs depends on who wrote it
+(worker/distill/producers.py); a file whose images' orientation it cannot tell is refused.
 
-Images are stored OpenGL-flipped (row 0 at the bottom) by robosuite, robomimic and LIBERO; they are
-turned upright here. Only the robot's own signals are read: object poses and other observation keys
-are never looked at, and the flat simulator states are kept only to replay where a file has no images
-or no robot observations (worker/distill/render.py).
+Only the robot's own signals are read: object poses and other observation keys are never looked at,
+and the flat simulator states are kept only to replay where a file has no images or no robot
+observations (worker/distill/render.py).
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import h5py
 import numpy as np
 
 from worker import backends
+from worker.distill.frames import Model, ModelError, matrix_to_wxyz
+from worker.distill.producers import IMAGE_CONVENTIONS, Producer, identify
 
 # robomimic spellings first, then LIBERO's.
 EEF_POS = ("{arm}_eef_pos", "ee_pos")
@@ -31,8 +36,8 @@ class DemoFileError(ValueError):
 
 @dataclass
 class ArmSignals:
-    eef_pos: np.ndarray  # (T, 3) metres, robot base frame
-    eef_quat: np.ndarray | None  # (T, 4) as the file stores it
+    eef_pos: np.ndarray  # (T, 3) metres, the grip site in robot0's base frame
+    eef_quat: np.ndarray | None  # (T, 4) (w, x, y, z), the grip site's rotation in robot0's base frame
     gripper_width: np.ndarray | None  # (T,) metres
     joints: np.ndarray | None  # (T, J) radians
 
@@ -57,6 +62,8 @@ class DemoFile:
     env_name: str
     instruction: str
     control_period: float
+    producer: Producer | None = None
+    declared_backend: str | None = None  # the simulator the file itself names, if it names one
     demos: list[Demo] = field(default_factory=list)
 
 
@@ -73,9 +80,11 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
         problem = _json_attr(data, "problem_info")
         # LIBERO's files say robosuite (env_type 1) like robosuite's own: they are told apart by what only
         # LIBERO writes (its task file's name, its problem's name, a libero_* environment)
-        libero = _libero(data, env_args, problem) if env_args.get("env_type") in (None, 1) else None
-        backend = backend or libero \
-            or getattr(backends.by_env_type(env_args.get("env_type")), "name", None) or problem.get("backend")
+        env_type = env_args.get("type", env_args.get("env_type"))  # robomimic's key is `type`; ours was env_type
+        libero = _libero(data, env_args, problem) if env_type in (None, 1) else None
+        declared = problem.get("backend") or libero or getattr(backends.by_env_type(env_type), "name", None)
+        producer = identify(data, env_args, problem, libero is not None)
+        backend = backend or declared
         if backend == "libero" and backend not in backends.available():
             raise DemoFileError("a LIBERO demonstration file: it is read in the LIBERO worker environment "
                                 "(.venv-libero), where the libero backend is installed")
@@ -91,7 +100,8 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
             env_name=env_name,
             instruction=instruction or problem.get("language_instruction", ""),
             control_period=1.0 / control_freq if control_freq else backends.descriptor(backend).control_period,
-            demos=[_demo(data[k], k, backend) for k in demo_keys],
+            producer=producer, declared_backend=declared,
+            demos=[_demo(data[k], k, backend, producer) for k in demo_keys],
         )
 
 
@@ -122,7 +132,7 @@ def _text(value) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
-def _demo(group, key: str, backend: str) -> Demo:
+def _demo(group, key: str, backend: str, producer: Producer) -> Demo:
     if "actions" not in group:
         raise DemoFileError(f"{key} has no actions")
     actions = np.asarray(group["actions"], dtype=np.float64)
@@ -133,39 +143,43 @@ def _demo(group, key: str, backend: str) -> Demo:
     states = np.asarray(group["states"], dtype=np.float64) if "states" in group else None
     if not arms and states is None:
         raise DemoFileError(f"{key} has neither robot observations nor states")
-    images = _images(obs, len(actions)) if obs is not None else {}
+    images = _images(obs, len(actions), producer, key) if obs is not None else {}
     model = group.attrs.get("model_file")
     model = _text(model) if model is not None else None
-    if backend == "libero" and obs is not None and "ee_pos" in obs and "robot0" in arms:
-        _libero_to_base(arms["robot0"], model, key)
+    if producer.name in ("robomimic", "libero") and arms:
+        _world_to_api(obs, arms, model, key)
     return Demo(key=key, actions=actions, arms=arms, images=images, states=states, model_file=model)
 
 
-def _libero_to_base(signals: ArmSignals, model_file: str | None, key: str) -> None:
-    """LIBERO's own files keep the hand's position (obs/ee_pos) in the world frame: move it to robot0's base
-    frame, whose pose in that world is the demonstration's MJCF's `robot0_base` body (a child of the world)."""
-    import xml.etree.ElementTree as ET
-
-    if not model_file:
-        raise DemoFileError(f"{key}: a LIBERO file's ee_pos is in the world frame, and there is no model_file "
-                            "to find robot0's base in")
+def _world_to_api(obs, arms: dict[str, ArmSignals], model_file: str | None, key: str) -> None:
+    """robosuite's, robomimic's and LIBERO's observations are world-frame: the grip site's position, and the
+    hand body's rotation ((x, y, z, w), or an axis-angle vector in LIBERO's ee_ori) unless the file keeps
+    the grip site's own (robot*_eef_quat_site). Moved to robot0's base frame, whose pose in that world is
+    the demonstration's MJCF's robot0_base body, and turned from the hand to the grip site."""
     try:
-        world = ET.fromstring(model_file).find("worldbody")
-    except ET.ParseError as exc:
-        raise DemoFileError(f"{key}: its model_file is not MJCF ({exc})") from None
-    base = next((b for b in (world.findall("body") if world is not None else []) if b.get("name") == "robot0_base"), None)
-    if base is None:
-        raise DemoFileError(f"{key}: its model_file has no robot0_base body under the world")
-    position = np.array([float(v) for v in (base.get("pos") or "0 0 0").split()])
-    w, x, y, z = (float(v) for v in (base.get("quat") or "1 0 0 0").split())
-    n = float(np.sqrt(w * w + x * x + y * y + z * z))
-    w, x, y, z = w / n, x / n, y / n, z / n
-    rotation = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                         [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                         [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    signals.eef_pos = (signals.eef_pos - position) @ rotation  # R^T (p - t), row by row
-    if not np.allclose(rotation, np.eye(3), atol=1e-9):  # LIBERO's bases stand unrotated; a turned one's
-        signals.eef_quat = None                           # orientations are not converted: leave them out
+        model = Model(model_file)
+        base = model.world_pose("robot0_base")
+        for index, (arm, signals) in enumerate(sorted(arms.items())):
+            signals.eef_pos = (signals.eef_pos - base.pos) @ base.R  # R^T (p - t), row by row
+            world = _world_rotation(obs, arm, index, model, len(signals.eef_pos))
+            signals.eef_quat = None if world is None else matrix_to_wxyz(base.R.T @ world)
+    except ModelError as exc:
+        raise DemoFileError(f"{key}: its poses are in the world frame, and {exc}") from None
+
+
+def _world_rotation(obs, arm: str, index: int, model: Model, length: int) -> np.ndarray | None:
+    from scipy.spatial.transform import Rotation
+
+    site = _find(obs, (f"{arm}_eef_quat_site",), arm, length)
+    if site is not None:
+        return Rotation.from_quat(site).as_matrix()
+    hand = _find(obs, EEF_QUAT if index == 0 else EEF_QUAT[:1], arm, length)
+    if hand is None:
+        return None
+    if hand.shape[1] not in (3, 4):
+        raise DemoFileError(f"{arm}'s hand rotation has {hand.shape[1]} numbers, neither an axis-angle vector nor a quaternion")
+    rotation = Rotation.from_rotvec(hand) if hand.shape[1] == 3 else Rotation.from_quat(hand)  # scipy's is (x, y, z, w)
+    return rotation.as_matrix() @ model.site_in_body(f"{arm}_right_hand", "grip_site").R
 
 
 def _find(obs, spellings: tuple[str, ...], arm: str, length: int) -> np.ndarray | None:
@@ -198,7 +212,7 @@ def arm_signals(obs, length: int, backend: str) -> dict[str, ArmSignals]:
     return arms
 
 
-def _images(obs, length: int) -> dict[str, np.ndarray]:
+def _images(obs, length: int, producer: Producer, key: str) -> dict[str, np.ndarray]:
     images = {}
     for name in sorted(obs):
         suffix = next((s for s in IMAGE_SUFFIXES if name.endswith(s)), None)
@@ -207,5 +221,12 @@ def _images(obs, length: int) -> dict[str, np.ndarray]:
         array = obs[name]
         if array.ndim != 4 or array.shape[-1] != 3 or len(array) != length:
             raise DemoFileError(f"obs/{name} is not a (T, H, W, 3) image stream of {length} steps")
-        images[name[: -len(suffix)]] = np.ascontiguousarray(np.asarray(array, dtype=np.uint8)[:, ::-1])
+        if producer.image_convention not in IMAGE_CONVENTIONS:
+            raise DemoFileError(
+                f"{key}: cannot tell whether obs/{name} is stored upright or bottom row first: the file says "
+                f"macros_image_convention {producer.image_convention!r}, and a {producer.name} file has no known "
+                "convention; give the attribute ('opengl': bottom row first, 'opencv': upright)")
+        frames = np.asarray(array, dtype=np.uint8)
+        images[name[: -len(suffix)]] = np.ascontiguousarray(frames[:, ::-1] if IMAGE_CONVENTIONS[producer.image_convention]
+                                                            else frames)
     return images

@@ -60,6 +60,12 @@ class Actions(Strict):
     dtype: Literal["float64"]
     components: list[str]
     control_period_s: float
+    meaning: str
+
+
+class ActionsLeftOut(Strict):
+    omitted: str
+    control_period_s: float
 
 
 class RawArray(Strict):
@@ -75,6 +81,7 @@ class PackJson(Strict):
     variant: Literal["full", "images", "raw"]
     intent: str
     cameras: list[CAMERA] | None = None
+    images: str | None = None
     keyframes: list[Keyframe] | None = None
     arms: list[ARM] | None = None
     control_period_s: float | None = None
@@ -83,7 +90,7 @@ class PackJson(Strict):
     events: Literal["events.json"] | None = None
     state_path: Literal["state_path.json"] | None = None
     strips: list[Strip] | None = None
-    actions: Actions | None = None
+    actions: Actions | ActionsLeftOut | None = None
     arrays: dict[str, RawArray] | None = None
 
 
