@@ -9,23 +9,23 @@ saw: its exit message, the signal that ended it, the CPU it used, its memory cgr
 from __future__ import annotations
 
 import hashlib
+import select
 import signal
 import time
-from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
+
+import numpy as np
 
 from sandbox import jail, protocol, static_check
 from sandbox.launcher import JailUnavailable, ProgramProcess, ZygoteClient
 from worker import video
-from worker.backends import EpisodeEnded
+from worker.backends import EpisodeEnded, make_backend
 from worker.perception import Perception
 from worker.session import ApiSession
-from worker.worlds import Worlds, world_key
 
 DEFAULT_WALL_SECONDS = 300.0
 HELLO_SECONDS = 10.0  # from fork to the child's first message
 MAX_ERROR_CHARS = 20_000
-MAX_VERDICTS = 256
 
 
 class IntegrityError(Exception):
@@ -59,6 +59,7 @@ class EpisodeResult:
     trace: list
     environment: dict
     timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, video, harness
+    video: str | None = None  # sha256 of the scene camera's WebM in the media store
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -67,67 +68,35 @@ class EpisodeResult:
 class EpisodeRunner:
     """Runs episodes one after another through one zygote (a worker holds one of these).
 
-    `media` is where episode videos and captured frames go (a BlobStore); None records none. An episode's
-    video is drawn and stored by `store_video`, after its result is recorded and before the next episode
-    starts (which otherwise drops it). Worlds are kept warm between episodes (worker/worlds.py)."""
+    `media` is where episode videos and captured frames go (a BlobStore); None records none."""
 
     def __init__(self, zygote: ZygoteClient | None = None, media=None):
         self.zygote = zygote or ZygoteClient()
         self.media = media
-        self.worlds = Worlds()
-        self._last: tuple | None = None  # the last episode's (world, its key, its recorder), until settled
-        self._verdicts: OrderedDict[str, static_check.Verdict] = OrderedDict()  # by source sha256
 
     @property
     def profile(self) -> list[str]:
         return self.zygote.ensure_running().profile
 
     def close(self) -> None:
-        self._settle()
-        self.worlds.close()
         self.zygote.close()
-
-    def store_video(self) -> tuple[str | None, float]:
-        """The last episode's video, drawn from its recorded states, encoded and stored now; (its sha256, the
-        seconds that took). Then its world goes back to be reset for the next episode."""
-        recorder = self._last[2] if self._last is not None else None
-        try:
-            if recorder is None or self.media is None:
-                return None, 0.0
-            return recorder.store_video(self.media), recorder.video_seconds
-        finally:
-            self._settle()
-
-    def _settle(self) -> None:
-        if self._last is not None:
-            world, key, _ = self._last
-            self._last = None
-            self.worlds.give_back(world, key)
-
-    def _verdict(self, spec: EpisodeSpec) -> static_check.Verdict:
-        """The static check's verdict on a source, once per worker (a run's episodes share one source)."""
-        if spec.sha256 not in self._verdicts:
-            self._verdicts[spec.sha256] = static_check.check(spec.source)
-            while len(self._verdicts) > MAX_VERDICTS:
-                self._verdicts.popitem(last=False)
-        return self._verdicts[spec.sha256]
 
     def run(self, spec: EpisodeSpec) -> EpisodeResult:
         if hashlib.sha256(spec.source.encode()).hexdigest() != spec.sha256:
             raise IntegrityError("program source does not match its recorded sha256")
-        self._settle()  # the previous episode's video, if nobody stored it, is dropped with its states
         started = time.monotonic()
-        key = world_key(spec.backend, spec.env_name, spec.scene, spec.cameras)
-        backend, warm = self.worlds.take(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon,
-                                         cameras=spec.cameras, scene=spec.scene)
-        session = ApiSession(backend, spec.budgets, Perception(spec.objects))
-        session.setup_seconds = time.monotonic() - started  # building (or resetting) the world
+        backend = make_backend(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
+                               scene=spec.scene)
+        session = ApiSession(backend, spec.budgets,
+                             Perception(spec.objects, oracle=backend.descriptor.oracle_perception))
+        session.setup_seconds = time.monotonic() - started  # building the world
         recorder = None
         try:
             if self.media is not None:
                 recorder = video.Recorder(backend)
                 session.on_capture = recorder.on_capture
-            verdict = self._verdict(spec)
+            verdict = static_check.check(spec.source)
+            initial_state = self._initial_state(backend)  # a rig's: every camera's frame and the arms, before the program
             if not verdict.ok:  # checked at submission too; a refused program never runs
                 exit_reason, error, output = "refused", "; ".join(map(str, verdict.violations)), ""
             else:
@@ -135,14 +104,12 @@ class EpisodeRunner:
             if recorder is not None:
                 recorder.finish()
             environment = {"versions": backend.versions(), "jail": self.zygote.profile,
-                           "video_camera": backend.descriptor.scene_camera if recorder is not None else None,
-                           "world": "reset" if warm else "built"}
-        except BaseException:
-            self.worlds.give_back(backend, key, reusable=False)
-            raise
-        self._last = (backend, key, recorder)
-        if recorder is not None:
-            recorder.store_captures(self.media, session.trace)
+                           "video_camera": backend.descriptor.scene_camera if recorder is not None else None}
+            if initial_state is not None:
+                environment["initial_state"] = initial_state
+        finally:
+            backend.close()
+        video_sha256 = recorder.store(self.media, session.trace) if recorder is not None else None
         wall = time.monotonic() - started
         timing = {"setup": session.setup_seconds, "physics": backend.physics_seconds,
                   "rendering": session.rendering_seconds, "program": session.program_seconds,
@@ -153,7 +120,24 @@ class EpisodeRunner:
             sim_time=round(backend.sim_time, 6), wall_time=round(wall, 4),
             calls=session.counts(), error=error[:MAX_ERROR_CHARS] if error else None, output=output,
             trace=session.trace, environment=environment, timing={k: round(v, 4) for k, v in timing.items()},
+            video=video_sha256,
         )
+
+    def _initial_state(self, backend) -> dict | None:
+        """What a backend with a physical scene records before the program starts (the rig's initial
+        state: the arms' state, and every camera's frame, stored as JPEG in the media store by hash)."""
+        record = getattr(backend, "initial_state", None)
+        if record is None:
+            return None
+        state = record()
+        frames = {}
+        for cam, frame in state.pop("frames").items():
+            stored = {"K": np.asarray(frame["K"]).tolist(), "T_base_cam": np.asarray(frame["T_base_cam"]).tolist(),
+                      "shape": list(frame["rgb"].shape)}
+            if self.media is not None:
+                stored["frame"] = self.media.put(video.FRAMES, video.encode_jpeg(frame["rgb"]), video.FRAME_SUFFIX)
+            frames[cam] = stored
+        return {**state, "frames": frames}
 
     def _run_program(self, spec: EpisodeSpec, session: ApiSession) -> tuple[str, str | None, str]:
         wall_seconds = float(spec.budgets.get("wall_seconds", DEFAULT_WALL_SECONDS))
@@ -164,8 +148,11 @@ class EpisodeRunner:
         try:
             _handshake(program, spec.source)
             session.setup_seconds += time.monotonic() - spawning
-            exit_reason, error = _serve(program, session, time.monotonic() + wall_seconds)
+            deadline = time.monotonic() + wall_seconds
+            session.backend.watchdog = _watchdog(program, deadline)  # reaches into a motion (the rig's)
+            exit_reason, error = _serve(program, session, deadline)
         finally:
+            session.backend.watchdog = None
             program.kill()
         if program.returncode is None and not self.zygote.alive:  # the jail went away: not the program's doing
             raise JailUnavailable("the zygote died during the episode")
@@ -227,12 +214,28 @@ def _answer(program: ProgramProcess, session: ApiSession, message: dict, deadlin
     try:
         reply = session.serve(message.get("name"), message.get("args"))
     except EpisodeEnded as ended:
-        return ended.reason, None
+        return ended.reason, ended.detail
     try:
         protocol.send(program.down_fd, reply, deadline=deadline, frames=program.frames)
     except protocol.ProtocolError as exc:
         return _channel_failure(exc)
     return None
+
+
+def _watchdog(program: ProgramProcess, deadline: float):
+    """Why a motion under way must stop now: the episode's wall clock ran out, or the program's process is
+    gone (its end of the channel hung up). None while neither."""
+    poller = select.poll()
+    poller.register(program.up_fd, select.POLLHUP | select.POLLERR)
+
+    def reason() -> str | None:
+        if time.monotonic() >= deadline:
+            return "wall_clock"
+        if any(events & (select.POLLHUP | select.POLLERR) for _, events in poller.poll(0)):
+            return "crashed"
+        return None
+
+    return reason
 
 
 def _channel_failure(exc: protocol.ProtocolError) -> tuple[str, str | None]:

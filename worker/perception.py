@@ -125,6 +125,16 @@ class HttpPerception(OraclePerception):
         return results
 
 
+class NoModelServer:
+    """Where there is no renderer to read (a real rig) and no model server is configured."""
+
+    def _unavailable(self, *_):
+        raise PerceptionUnavailable("sam3 and ground are unavailable: this worker has no model server "
+                                    "(ENCORE_PERCEPTION_URL) and no renderer to read")
+
+    masks = boxes = _unavailable
+
+
 class AnthropicVision:
     """vqa through the Anthropic Messages API (the key comes from the worker's environment only)."""
 
@@ -152,9 +162,12 @@ class AnthropicVision:
 class Perception:
     """What a worker serves: masks and boxes (oracle or model server), answers (vision model or none)."""
 
-    def __init__(self, objects: dict[str, list[str]], environ=os.environ):
+    def __init__(self, objects: dict[str, list[str]], environ=os.environ, oracle: bool = True):
         url = environ.get("ENCORE_PERCEPTION_URL")
-        self.segmenter = HttpPerception(url) if url else OraclePerception(objects)
+        if url:
+            self.segmenter = HttpPerception(url)
+        else:
+            self.segmenter = OraclePerception(objects) if oracle else NoModelServer()
         self.vision = AnthropicVision() if environ.get("ANTHROPIC_API_KEY") else None
 
     def masks(self, frame: dict, query: str) -> list[dict]:

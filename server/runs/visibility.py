@@ -24,6 +24,7 @@ from server.runs.schemas import EpisodeDetail, EpisodeOut, RunOut
 AGENT_EXIT_REASONS = frozenset({
     "returned", "raised", "horizon", "wall_clock", "cpu_limit", "memory_limit", "output_limit", "crashed",
     "jail_violation", "protocol_error", "refused", "infrastructure",
+    "arm_fault",  # a rig's controller in an error state (a joint limit, overheating): the arms were halted
 })
 HIDDEN_EXIT = "ended"
 INFRASTRUCTURE_NOTE = "the worker failed (not the program) on every attempt; the episode was not run to its end"
