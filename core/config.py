@@ -35,6 +35,11 @@ class Settings(BaseSettings):
     # (~10 us a hop instead of ~80 us on these VMs). `encore serve` gives local worker i CPU i mod n.
     cpu: int | None = None
 
+    # Requests do their database work on threads; at most this many hold a session at once (the rest
+    # wait for one without holding a thread), and the server's connection pool is this size.
+    http_threads: int = Field(default=40, ge=1, le=1000, description="requests served at once with a database "
+                              "session (threads, and connections in the server's pool)")
+
     max_upload_bytes: int = 1 << 30  # demonstration files
     episode_media: bool = True  # record each episode's video and captured frames
     # On start, `encore serve` queues a record job for every built-in task whose cells draw on demonstrations

@@ -53,20 +53,30 @@ def utcnow() -> datetime:
     return datetime.now(timezone.utc)
 
 
-def make_engine(url: str, **options) -> Engine:
+def make_engine(url: str, pool_size: int | None = None, **options) -> Engine:
+    """An engine; `pool_size` sizes its connection pool to the threads that use it (a server's), with
+    POOL_OVERFLOW more for work outside them. SQLite is set up for concurrent writers (_sqlite_pragmas)."""
+    if pool_size is not None and url != "sqlite://" and ":memory:" not in url:
+        options = {"pool_size": pool_size, "max_overflow": POOL_OVERFLOW, **options}
     if url.startswith("sqlite"):
-        engine = create_engine(url, connect_args={"timeout": 30, "check_same_thread": False}, **options)
+        engine = create_engine(url, connect_args={"timeout": BUSY_SECONDS, "check_same_thread": False}, **options)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
     return create_engine(url, pool_pre_ping=True, **options)
 
 
+POOL_OVERFLOW = 8
+BUSY_SECONDS = 30  # how long a writer waits for SQLite's write lock; writers hold it for milliseconds
+
+
 def _sqlite_pragmas(dbapi_connection, _record) -> None:
+    """Concurrent writers on one file: WAL (readers never wait for the writer, nor it for them), one
+    writer at a time waiting up to BUSY_SECONDS for the lock, and commits that do not fsync each time."""
     cursor = dbapi_connection.cursor()
     cursor.execute("PRAGMA journal_mode=WAL")
     cursor.execute("PRAGMA synchronous=NORMAL")
     cursor.execute("PRAGMA foreign_keys=ON")
-    cursor.execute("PRAGMA busy_timeout=30000")
+    cursor.execute(f"PRAGMA busy_timeout={BUSY_SECONDS * 1000}")
     cursor.close()
 
 

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from contextlib import asynccontextmanager
 from importlib.metadata import version
 
+import anyio
+import anyio.to_thread
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy import text
@@ -13,7 +16,7 @@ from server.agents.endpoints import router as agents_router
 from server.auth.endpoints import router as keys_router
 from server.catalog.endpoints import router as catalog_router
 from core.config import Settings
-from core.database import make_engine, make_sessionmaker
+from core.database import POOL_OVERFLOW, make_engine, make_sessionmaker
 from server import error_handlers
 from server import openapi
 from server.errors import DomainError
@@ -32,9 +35,14 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
         title="Encore",
         version=version("encore"),
         description="Sandboxed evaluation of robot policy programs written by coding agents.",
+        lifespan=_threads_for(settings),
     )
     app.state.settings = settings
-    app.state.sessions = sessions or make_sessionmaker(make_engine(settings.resolved_database_url()))
+    app.state.sessions = sessions or make_sessionmaker(
+        make_engine(settings.resolved_database_url(), pool_size=settings.http_threads))
+    # Requests wait here, on the event loop, for a database session (server/dependencies.py): one
+    # holding a session then always finds a thread and a connection to finish with.
+    app.state.database_slots = anyio.CapacityLimiter(settings.http_threads)
     for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, jobs_router,
                    leaderboard_router, agents_router):
         app.include_router(router, prefix=API_PREFIX)
@@ -54,3 +62,14 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
         return {"status": "ok"}
 
     return app
+
+
+def _threads_for(settings: Settings):
+    """The request threads: one for each database slot, and POOL_OVERFLOW more for work outside them
+    (the health check, dashboard pages and event streams that open sessions of their own)."""
+    @asynccontextmanager
+    async def lifespan(_app: FastAPI):
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.http_threads + POOL_OVERFLOW
+        yield
+
+    return lifespan

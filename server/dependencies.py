@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import AsyncIterator
 from typing import Annotated
 
+import anyio
+import anyio.to_thread
 from fastapi import Depends, Request, Security
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
@@ -13,11 +15,40 @@ from server.auth.service import Principal, authenticate
 from server.errors import Forbidden, Unauthorized
 
 
-def get_session(request: Request) -> Iterator[Session]:
+async def get_session(request: Request) -> AsyncIterator[Session]:
     """One transaction per request. Used as SessionDep (scope "function"): it commits when the route
-    returns and before the response is sent, so a 2xx always means committed and a failed commit is an error."""
-    with request.app.state.sessions() as session, session.begin():
-        yield session
+    returns and before the response is sent, so a 2xx always means committed and a failed commit is an error.
+
+    A request first takes one of the app's database slots, waiting on the event loop, not on a thread:
+    with as many threads as slots and more (server/app.py), a request holding a session, and perhaps
+    SQLite's write lock, always gets the next thread it needs, so the others wait milliseconds for it
+    instead of holding every thread while it waits for one (the stall of issue 18)."""
+    async with request.app.state.database_slots:
+        session = request.app.state.sessions()
+        try:
+            yield session
+        except BaseException:
+            with anyio.CancelScope(shield=True):
+                await _outside_the_limit(_abandon, session)
+            raise
+        await _outside_the_limit(_finish, session)
+
+
+def _finish(session: Session) -> None:
+    try:
+        session.commit()
+    finally:
+        session.close()
+
+
+def _abandon(session: Session) -> None:
+    session.rollback()
+    session.close()
+
+
+async def _outside_the_limit(finish, session: Session) -> None:
+    # A limiter of its own, as FastAPI's for a dependency's exit: ending a transaction never waits for a thread.
+    await anyio.to_thread.run_sync(finish, session, limiter=anyio.CapacityLimiter(1))
 
 
 def presented_key(request: Request) -> str | None:
