@@ -278,6 +278,7 @@ def test_the_scripted_demonstrator_succeeds_and_writes_libero_layout(data_dir, e
         data.attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
                                                  "language_instruction": "pick it up"})
         data.attrs["bddl_file_name"] = "libero/libero/bddl_files/x.bddl"
+        data.attrs["macros_image_convention"] = "opengl"  # LIBERO says how its images are stored
         group = data.create_group("demo_0")
         source = ours["data/demo_0"]
         group.attrs["model_file"] = source.attrs["model_file"]
@@ -338,3 +339,92 @@ def test_demonstrations_become_packs_of_every_axis_of_the_task_by_a_libero_worke
     assert brief["intent"] == "Pick the cream cheese and place it in the basket."
     for needle in ("agentview", "robot0_eye_in_hand", "'cream cheese'", "robot0's base", "1 pack"):
         assert needle in brief["text"], needle
+
+
+def libero_layout(ours, target, backend) -> None:
+    """One of our LIBERO recordings as LIBERO's own create_dataset writes it: the robot's observations of
+    each state by robosuite 1.4 itself (obs/ee_pos the grip site in the world frame, obs/ee_ori the hand
+    body's rotation as an axis-angle vector), images bottom row first with macros_image_convention, and
+    OSC_POSE delta actions (world frame) in robosuite 1.4's flat controller form."""
+    import h5py
+    from scipy.spatial.transform import Rotation
+
+    pos_scale, rot_scale = 0.2, 1.0
+    with h5py.File(ours, "r") as src_file, h5py.File(target, "w") as theirs:
+        src = src_file["data/demo_0"]
+        states = src["states"][()]
+        observed = []
+        for state in states:
+            backend.load_state(state)
+            observed.append(backend.env.env._get_observations(force_update=True))
+        pick = lambda key: np.stack([o[key] for o in observed])  # noqa: E731
+        site_world = []
+        for state in states:
+            backend.load_state(state)
+            site_world.append(backend.data.site(backend.site).xmat.reshape(3, 3).copy())
+        site_world = np.array(site_world)
+        absolute = src["actions"][()]
+        deltas = np.concatenate([
+            (absolute[:, :3] - pick("robot0_eef_pos")) / pos_scale,
+            Rotation.from_matrix(Rotation.from_rotvec(absolute[:, 3:6]).as_matrix()
+                                 @ np.transpose(site_world, (0, 2, 1))).as_rotvec() / rot_scale,
+            absolute[:, 6:]], axis=1)
+        assert np.abs(deltas[:, :6]).max() <= 1.0
+        data = theirs.create_group("data")
+        controller = {"type": "OSC_POSE", "control_delta": True, "input_max": 1, "input_min": -1,
+                      "output_max": [pos_scale] * 3 + [rot_scale] * 3,
+                      "output_min": [-pos_scale] * 3 + [-rot_scale] * 3, "kp": 150}
+        data.attrs["env_args"] = json.dumps({"type": 1, "env_name": "Libero_Tabletop_Manipulation",
+                                             "problem_name": "libero_tabletop_manipulation",
+                                             "env_kwargs": {"control_freq": 20, "controller_configs": controller}})
+        data.attrs["problem_info"] = json.dumps({"problem_name": "libero_tabletop_manipulation",
+                                                 "domain_name": "robosuite", "language_instruction": "x"})
+        data.attrs["bddl_file_name"] = "libero/libero/bddl_files/libero_object/x.bddl"
+        data.attrs["macros_image_convention"] = "opengl"
+        group = data.create_group("demo_0")
+        group.attrs["model_file"] = src.attrs["model_file"]
+        group.create_dataset("states", data=states)
+        group.create_dataset("actions", data=deltas)
+        for name in ("rewards", "dones"):
+            group.create_dataset(name, data=src[name][()])
+        group.create_dataset("obs/ee_pos", data=pick("robot0_eef_pos"))
+        group.create_dataset("obs/ee_ori", data=Rotation.from_quat(pick("robot0_eef_quat")).as_rotvec())
+        group.create_dataset("obs/gripper_states", data=pick("robot0_gripper_qpos"))
+        group.create_dataset("obs/joint_states", data=pick("robot0_joint_pos"))
+        group.create_dataset("obs/agentview_rgb", data=src["obs/agentview_image"][()])
+
+
+@needs_libero
+@pytest.mark.slow
+def test_libero_packs_are_in_the_apis_terms_for_our_files_and_libero_s(data_dir, tmp_path):
+    """tests/test_pack_consistency.py's checks on the LIBERO backend: ours, and LIBERO's own layout."""
+    from tests.test_pack_consistency import (ANGLE_TOLERANCE_DEG, HAND_DEPROJECTION_M, POSITION_TOLERANCE_M,
+                                             REPLAY_TOLERANCE_M, image_and_pixel_check, keyframe_errors, pack_of,
+                                             replay_error)
+    from worker.demos import hdf5
+    from worker.demos.libero_scripted import demonstrate
+    from worker.backends.libero import LiberoBackend
+
+    env_name, seed = "libero_object:0", 1000
+    episode = demonstrate(env_name, seed, cameras=["agentview"], image_size=64)
+    assert episode.success
+    files = {"encore": tmp_path / "ours.hdf5", "libero": tmp_path / "libero.hdf5"}
+    hdf5.write(files["encore"], backend="libero", env_name=env_name, env_kwargs={"control_freq": 20},
+               instruction="x", episodes=[episode])
+    backend = LiberoBackend(env_name, seed, horizon=len(episode) + 5, cameras=["agentview"], scene={})
+    libero_layout(files["encore"], files["libero"], backend)
+    for producer, path in files.items():
+        demo_file, pack = pack_of(path, "libero", env_name)
+        assert demo_file.producer.name == producer
+        demo = demo_file.demos[0]
+        errors = keyframe_errors(backend, pack, demo.states, demo.model_file)
+        views = image_and_pixel_check(backend, pack, demo.states, demo.model_file, "agentview")
+        backend.reset_to(seed)
+        backend.steps = 0
+        start, along = replay_error(backend, pack)
+        print(producer, {**errors, **views, "replay_start_mm": 1000 * start, "replay_path_mm": 1000 * along})
+        assert errors["pos_mm"] < 1000 * POSITION_TOLERANCE_M and errors["width_mm"] < 1000 * POSITION_TOLERANCE_M
+        assert errors["angle_deg"] < ANGLE_TOLERANCE_DEG
+        assert views["upright"] < views["flipped"] / 2, views
+        assert views["deprojected_m"] < HAND_DEPROJECTION_M, views
+        assert start < POSITION_TOLERANCE_M and along < REPLAY_TOLERANCE_M
