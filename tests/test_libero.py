@@ -403,7 +403,8 @@ def test_libero_packs_are_in_the_apis_terms_for_our_files_and_libero_s(data_dir,
                                              replay_error)
     from worker.demos import hdf5
     from worker.demos.libero_scripted import demonstrate
-    from worker.backends.libero import LiberoBackend
+    from worker.backends.libero import LiberoBackend, task_file
+    from worker.ingest import Refused, read_for_task
 
     env_name, seed = "libero_object:0", 1000
     episode = demonstrate(env_name, seed, cameras=["agentview"], image_size=64)
@@ -413,6 +414,15 @@ def test_libero_packs_are_in_the_apis_terms_for_our_files_and_libero_s(data_dir,
                instruction="x", episodes=[episode])
     backend = LiberoBackend(env_name, seed, horizon=len(episode) + 5, cameras=["agentview"], scene={})
     libero_layout(files["encore"], files["libero"], backend)
+    with pytest.raises(Refused, match="records task file 'x.bddl'"):  # LIBERO's files name their task by its BDDL file
+        read_for_task(files["libero"], "libero", env_name)
+    import h5py
+
+    named = tmp_path / "named.hdf5"
+    named.write_bytes(files["libero"].read_bytes())
+    with h5py.File(named, "a") as f:
+        f["data"].attrs["bddl_file_name"] = f"/elsewhere/libero/bddl_files/libero_object/{task_file(env_name)}"
+    assert read_for_task(named, "libero", env_name).task_file == task_file(env_name)
     for producer, path in files.items():
         demo_file, pack = pack_of(path, "libero", env_name)
         assert demo_file.producer.name == producer

@@ -114,9 +114,12 @@ def pack_page(cell_id: str, sha256: str, request: Request):
                                         [[link(files + path, path), a.get("arm"), a.get("signal"), a.get("units"),
                                           "x".join(map(str, a.get("shape", [])))] for path, a in sorted(arrays.items())]))
     actions = meta.get("actions") or {}
-    if actions:
+    if actions.get("omitted"):
+        body += section("Action stream", definition([("left out", actions["omitted"])]))
+    elif actions:
         body += section("Action stream", definition([
             ("file", link(files + actions.get("file", "actions.npy"), actions.get("file", "actions.npy"))),
-            ("shape", " x ".join(map(str, actions.get("shape", [])))), ("components", ", ".join(actions.get("components") or []))]))
+            ("shape", " x ".join(map(str, actions.get("shape", [])))), ("meaning", actions.get("meaning", "")),
+            ("components", ", ".join(actions.get("components") or []))]))
     return html_page(f"Pack {position} of {cell_id}", body, principal, active="/cells",
                      crumbs=[("/cells", "cells"), (f"/cells/{cell_id}", cell_id), ("", f"pack {short(pack.sha256)}")])

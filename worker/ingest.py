@@ -23,6 +23,7 @@ from core.blobs import BlobStore
 from core.models.catalog import Cell, Task
 from core.models.packs import Demonstration, Pack
 from core.packs import DEMOS, PACKS, UPLOADS, attach
+from worker.backends import descriptor
 from worker.distill import BUILDER_VERSION
 from worker.distill.pack import build_variants
 from worker.distill.reader import DemoFileError, read
@@ -50,6 +51,13 @@ def read_for_task(path: Path, backend: str, env_name: str, allowed_envs=None):
     if demo_file.declared_backend and demo_file.declared_backend != backend:
         raise Refused(f"the file was recorded on {demo_file.declared_backend}, but the task runs on {backend}")
     allowed = set(allowed_envs or ()) | {env_name}
+    if demo_file.task_file is not None:  # LIBERO's own files name a scene class, and their task by its BDDL file
+        described = descriptor(backend)
+        files = {described.task_file_of(name) for name in allowed} - {None}
+        if files and demo_file.task_file not in files:
+            raise Refused(f"the file records task file {demo_file.task_file!r}, but the task's is "
+                          f"{' or '.join(sorted(files))}")
+        return demo_file
     if demo_file.env_name and demo_file.env_name not in allowed:
         raise Refused(f"the file records environment {demo_file.env_name!r}, but the task is {env_name!r}")
     return demo_file

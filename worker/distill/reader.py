@@ -64,6 +64,7 @@ class DemoFile:
     control_period: float
     producer: Producer | None = None
     declared_backend: str | None = None  # the simulator the file itself names, if it names one
+    task_file: str | None = None  # the task file a LIBERO file names (its BDDL file's name)
     demos: list[Demo] = field(default_factory=list)
 
 
@@ -100,7 +101,7 @@ def read(path: Path, *, backend: str | None = None, instruction: str | None = No
             env_name=env_name,
             instruction=instruction or problem.get("language_instruction", ""),
             control_period=1.0 / control_freq if control_freq else backends.descriptor(backend).control_period,
-            producer=producer, declared_backend=declared,
+            producer=producer, declared_backend=declared, task_file=_task_file(data, env_args, producer),
             demos=[_demo(data[k], k, backend, producer) for k in demo_keys],
         )
 
@@ -110,6 +111,13 @@ def _libero(data, env_args: dict, problem: dict) -> str | None:
     if "bddl_file_name" in data.attrs or "problem_name" in problem or env_name.lower().startswith("libero"):
         return "libero"
     return None
+
+
+def _task_file(data, env_args: dict, producer: Producer) -> str | None:
+    if producer.name != "libero":
+        return None
+    named = data.attrs.get("bddl_file_name") or env_args.get("bddl_file")
+    return Path(_text(named).replace("\\", "/")).name if named is not None else None
 
 
 def _demo_number(key: str) -> int:
