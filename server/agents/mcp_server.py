@@ -8,7 +8,6 @@ built-in loop, authenticated by an agent key (ENCORE_KEY over stdio; the bearer 
 from __future__ import annotations
 
 import anyio.to_thread
-import httpx
 import mcp_types
 from mcp.server.auth.middleware.auth_context import get_access_token
 from mcp.server.auth.provider import AccessToken
@@ -17,6 +16,7 @@ from mcp.server.mcpserver import MCPServer
 
 from server.agents.loop import SYSTEM
 from server.agents.tools import CellTools, ToolError
+from server.client import ApiClient, ApiFailure
 
 INSTRUCTIONS = SYSTEM + "\nEvery tool acts on your one cell; call read_brief first."
 
@@ -28,11 +28,19 @@ class AgentKeyVerifier:
         self.url = url.rstrip("/")
 
     async def verify_token(self, token: str) -> AccessToken | None:
-        async with httpx.AsyncClient(timeout=10) as client:
-            response = await client.get(f"{self.url}/api/v1/me", headers={"Authorization": f"Bearer {token}"})
-        if response.status_code != 200 or response.json()["role"] != "agent":
+        me = await anyio.to_thread.run_sync(whoami, self.url, token)
+        if me is None or me["role"] != "agent":
             return None
-        return AccessToken(token=token, client_id=f"encore-key-{response.json()['key_id']}", scopes=["agent"])
+        return AccessToken(token=token, client_id=f"encore-key-{me['key_id']}", scopes=["agent"])
+
+
+def whoami(url: str, token: str) -> dict | None:
+    """What the server says of this key (GET /me), or None if it does not accept it."""
+    try:
+        with ApiClient(url, token, timeout=10) as api:
+            return api.get("/me")
+    except ApiFailure:
+        return None
 
 
 def _content(blocks: list[dict]) -> list:
@@ -56,10 +64,10 @@ def build(url: str, key: str | None = None, cell: str | None = None, http: bool 
             token = access.token if access else None
         if token is None:
             raise ToolError("no agent key: set ENCORE_KEY, or send it as the bearer token")
-        me = httpx.get(f"{url}/api/v1/me", headers={"Authorization": f"Bearer {token}"}, timeout=10)
-        if me.status_code != 200:
+        me = whoami(url, token)
+        if me is None:
             raise ToolError("the agent key was not accepted")
-        cells = me.json()["cells"]
+        cells = me["cells"]
         chosen = cell or (cells[0] if len(cells) == 1 else None)
         if chosen is None or chosen not in cells:
             raise ToolError(f"name the cell (encore mcp --cell); this key has {', '.join(cells)}")

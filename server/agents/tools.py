@@ -13,10 +13,9 @@ import io
 import json
 import time
 
-import httpx
 import numpy as np
 
-from server.cli.client import JobTimeout, wait_for_job
+from server.client import ApiClient, ApiFailure
 from server.errors import Invalid
 from server.runs.service import count_seeds
 
@@ -98,15 +97,14 @@ def image(data: bytes, media_type: str = "image/png") -> dict:
 class CellTools:
     def __init__(self, url: str, key: str, cell: str, limits: dict | None = None, timeout: float = 120.0):
         self.cell = cell
-        self.http = httpx.Client(base_url=f"{url.rstrip('/')}/api/v1", headers={"Authorization": f"Bearer {key}"},
-                                 timeout=timeout)
+        self.api = ApiClient(url, key, timeout=timeout)
         self.limits = limits or {}
         self.versions_submitted = 0
         self.dev_episodes = 0
         self.frozen_version: int | None = None
 
     def close(self) -> None:
-        self.http.close()
+        self.api.close()
 
     def call(self, name: str, arguments: dict) -> list[dict]:
         if name not in TOOL_NAMES:
@@ -116,15 +114,12 @@ class CellTools:
         except TypeError as exc:
             raise ToolError(f"bad arguments for {name}: {exc}") from None
 
-    def _request(self, method: str, path: str, **kwargs) -> httpx.Response:
-        response = self.http.request(method, path, **kwargs)
-        if response.status_code >= 400:
-            try:
-                detail = response.json()
-            except ValueError:
-                detail = response.text
-            raise ToolError(json.dumps(detail)[:4000] if not isinstance(detail, str) else detail[:4000])
-        return response
+    def _request(self, method: str, path: str, **kwargs):
+        """The response; a refusal is told back to the agent as the server's own words."""
+        try:
+            return self.api.send(method, path, **kwargs)
+        except ApiFailure as exc:
+            raise ToolError(exc.message[:4000]) from None
 
     # --- the tools ---------------------------------------------------------------------------------
     def read_brief(self) -> list[dict]:
@@ -152,12 +147,9 @@ class CellTools:
     def run_analysis(self, code: str) -> list[dict]:
         job = self._request("POST", f"/cells/{self.cell}/packs/analysis", json={"code": code}).json()
         try:  # a worker runs it: wait for the job, a bounded time
-            job = wait_for_job(lambda path: self._request("GET", path).json(), job, poll=POLL_SECONDS,
-                               timeout=ANALYSIS_TIMEOUT_SECONDS)
-        except JobTimeout as exc:
-            raise ToolError(f"the analysis did not finish: {exc}") from None
-        if job["state"] == "failed":
-            raise ToolError(f"the analysis could not be run: {job['error']}")
+            job = self.api.wait_for_job(job, poll=POLL_SECONDS, timeout=ANALYSIS_TIMEOUT_SECONDS)
+        except ApiFailure as exc:
+            raise ToolError(f"the analysis could not be run: {exc.message}") from None
         result = job["result"]
         blocks = [text(f"exit: {result['exit_reason']}\n{result['output']}" + (f"\n{result['error']}" if result["error"]
                                                                               else ""))]
@@ -165,11 +157,12 @@ class CellTools:
 
     def submit_program(self, source: str) -> list[dict]:
         self._check("max_versions", self.versions_submitted, 1, "program versions")
-        response = self.http.post(f"/cells/{self.cell}/versions", json={"source": source})
-        if response.status_code == 422 and "violations" in response.json():
-            return [text({"refused": response.json()["detail"], "violations": response.json()["violations"]})]
-        if response.status_code >= 400:
-            raise ToolError(response.text[:4000])
+        response = self._request("POST", f"/cells/{self.cell}/versions", json={"source": source}, accept=(422,))
+        if response.status_code == 422:
+            refusal = response.json()
+            if "violations" not in refusal:
+                raise ToolError(str(refusal.get("detail", refusal))[:4000])
+            return [text({"refused": refusal["detail"], "violations": refusal["violations"]})]
         version = response.json()
         self.versions_submitted += response.status_code == 201
         return [text({"version": version["ref"], "id": version["id"], "number": version["number"],

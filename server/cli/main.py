@@ -9,9 +9,14 @@ import sys
 import time
 from pathlib import Path
 
-from server.cli.client import CliError, Client
+from server.client import ApiClient, ApiFailure
 from server.cli.output import ProgressBar, emit_json, table
 from core.config import Settings
+
+
+class CliError(Exception):
+    """A command's own refusal (a bad argument, an unreadable file), said in one line."""
+
 
 DEFAULT_URL = "http://127.0.0.1:8000"
 
@@ -23,8 +28,8 @@ def settings_from(args) -> Settings:
     return Settings(**overrides)
 
 
-def client_from(args, timeout: float = 30.0) -> Client:
-    return Client(args.url or os.environ.get("ENCORE_URL", DEFAULT_URL), args.key or os.environ.get("ENCORE_KEY"),
+def client_from(args, timeout: float = 30.0) -> ApiClient:
+    return ApiClient(args.url or os.environ.get("ENCORE_URL", DEFAULT_URL), args.key or os.environ.get("ENCORE_KEY"),
                   timeout=timeout)
 
 
@@ -254,7 +259,7 @@ def cmd_dev_run(args) -> None:
 JOB_STAGES = {"queued": 0, "leased": 1, "done": 2, "failed": 2}
 
 
-def wait_for_job(client: Client, job: dict, doing: str, poll: float = 0.5) -> dict:
+def wait_for_job(client: ApiClient, job: dict, doing: str, poll: float = 0.5) -> dict:
     """Wait for a job the server queued for its workers (an upload), showing its stage on stderr."""
     bar = ProgressBar(2, unit="stages")
     notes = {"queued": "(queued for a worker)", "leased": f"({doing} in a worker)", "done": "(done)",
@@ -269,7 +274,7 @@ def wait_for_job(client: Client, job: dict, doing: str, poll: float = 0.5) -> di
         bar.close()
 
 
-def wait_for_run(client: Client, run_id: int, poll: float) -> dict:
+def wait_for_run(client: ApiClient, run_id: int, poll: float) -> dict:
     run = client.get(f"/runs/{run_id}")
     bar = ProgressBar(run["total"])
     while True:
@@ -314,7 +319,7 @@ def cmd_seal(args) -> None:
 def cmd_leaderboard(args) -> None:
     client = client_from(args)
     if args.csv:
-        print(client._send("GET", "/leaderboard.csv").text, end="")
+        print(client.send("GET", "/leaderboard.csv").text, end="")
         return
     board = client.get("/leaderboard")
     if args.json:
@@ -350,7 +355,7 @@ def cmd_develop(args) -> None:
     _print_session(agent, args.json)
 
 
-def wait_for_session(client: Client, session_id: int, poll: float) -> dict:
+def wait_for_session(client: ApiClient, session_id: int, poll: float) -> dict:
     last = None
     while True:
         agent = client.get(f"/agent-sessions/{session_id}")
@@ -642,7 +647,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         args.func(args)
-    except CliError as exc:
+    except (CliError, ApiFailure) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
