@@ -13,6 +13,7 @@ from worker import video
 from worker.backends import make_backend
 from worker.episode import EpisodeRunner
 from worker.main import WorkerLoop
+from worker.video_worker import VideoWorker
 from worker.worlds import Worlds, world_key
 
 CASES = [
@@ -94,9 +95,52 @@ def test_the_worker_attaches_the_video_after_recording_the_result(settings, sess
     try:
         run_id = queue_run(sessions, "def run(api):\n    api.move(api.eef()['pos'])\n    api.grip(0.0)\n", [51])
         assert drain(loop) == 1
+        (episode,) = episodes(sessions, run_id)
+        assert episode.state == EpisodeState.DONE and episode.video is None  # the result first, the video after
+        loop.attach_videos(loop.videos.finished(wait=True, timeout=60))
     finally:
         loop.runner.worlds.close()
+        loop.videos.close()
     (episode,) = episodes(sessions, run_id)
-    assert episode.state == EpisodeState.DONE and episode.video
+    assert episode.video
     assert media.path(video.VIDEOS, episode.video, video.VIDEO_SUFFIX).stat().st_size > 0
     assert episode.timing["video"] < 0.05  # on the episode's path: state copies only, no drawing
+
+
+def test_the_video_process_draws_what_the_worker_would_draw(tmp_path):
+    """Byte for byte (the encoder is deterministic), for two seeds' episodes on one warm world: the second
+    travels as changed model fields only, over the model the first one sent."""
+    store = BlobStore(tmp_path)
+    videos = VideoWorker(tmp_path)
+    worlds = Worlds()
+    key = world_key("metaworld", "drawer-open-v3", {}, ["corner"])
+    expected = []
+    try:
+        for seed in (51, 52):
+            world, _ = worlds.take("metaworld", "drawer-open-v3", seed, horizon=500, cameras=["corner"], scene={})
+            recorder = video.Recorder(world)
+            trajectory(world)
+            recorder.finish()
+            expected.append(recorder.store_video(store))
+            videos.submit(seed, world.model, recorder.recording())
+            worlds.give_back(world, key)
+        drawn = {seed: sha256 for seed, sha256, _ in videos.finished(wait=True, timeout=60)}
+    finally:
+        videos.close()
+        worlds.close()
+    assert set(drawn) == {51, 52} and all(drawn.values())
+    mine = [decoded(store, sha256) for sha256 in expected]
+    theirs = [decoded(store, drawn[seed]) for seed in (51, 52)]
+    assert len(mine[0]) > 2 and not np.array_equal(mine[0][0], mine[1][0])  # two layouts, two start frames
+    for ours, its in zip(mine, theirs):  # the container's header differs (a date, an id), the frames may not
+        assert len(ours) == len(its) and all(np.array_equal(a, b) for a, b in zip(ours, its))
+
+
+def decoded(store: BlobStore, sha256: str) -> list[np.ndarray]:
+    import cv2
+
+    capture = cv2.VideoCapture(str(store.path(video.VIDEOS, sha256, video.VIDEO_SUFFIX)))
+    frames = []
+    while (frame := capture.read())[0]:
+        frames.append(frame[1])
+    return frames

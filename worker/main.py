@@ -20,6 +20,7 @@ from sandbox.jail import missing_from
 from core import jobs, queue
 from worker.backends import available
 from worker.episode import EpisodeRunner, EpisodeSpec
+from worker.video_worker import VideoWorker
 
 log = logging.getLogger("encore.worker")
 REAP_EVERY_SECONDS = 5.0
@@ -79,6 +80,7 @@ class WorkerLoop:
         self.factory = make_sessionmaker(make_engine(settings.resolved_database_url()))
         # Its zygote starts on first use, after the CPU is pinned; videos and frames go to the data dir.
         self.runner = EpisodeRunner(media=BlobStore(settings.data_dir) if settings.episode_media else None)
+        self.videos = VideoWorker(settings.data_dir) if settings.episode_media else None  # started on first use
         self.stopping = threading.Event()
         self.busy = False
         self.job: queue.Job | None = None
@@ -136,6 +138,8 @@ class WorkerLoop:
             self.close()
 
     def close(self) -> None:
+        if self.videos is not None:
+            self.attach_videos(self.videos.close())
         self.runner.close()
         if self._analysis_zygote is not None:
             self._analysis_zygote.close()
@@ -144,6 +148,7 @@ class WorkerLoop:
     def _loop(self) -> None:
         while not self.stopping.is_set():
             self._reap_now_and_then()
+            self.attach_videos()
             if not self.step():
                 self.stopping.wait(self.settings.poll_seconds)
 
@@ -233,14 +238,23 @@ class WorkerLoop:
         if lease.lost or not queue.record_result(self.factory, job, result.as_dict()):
             log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
             return
-        self.attach_video(job)
+        self.hand_over_video(job)
 
-    def attach_video(self, job: queue.Job) -> None:
-        """The episode's video, drawn and encoded once its result is recorded: off the episode's path."""
-        sha256, seconds = self.runner.store_video()
-        if sha256 is not None:
-            queue.record_video(self.factory, job, sha256)
-            log.info("episode %s: video in %.2f s", job.episode_id, seconds)
+    def hand_over_video(self, job: queue.Job) -> None:
+        """The episode's video is drawn and encoded in the video process once its result is recorded: off
+        the episode's path, and off the worker's CPU where another one is idle."""
+        if self.videos is not None:
+            self.runner.hand_over_video(lambda model, recording: self.videos.submit(job, model, recording))
+        self.attach_videos()
+
+    def attach_videos(self, finished: list | None = None) -> None:
+        """Attach the videos the video process has finished to their episodes."""
+        if self.videos is None:
+            return
+        for job, sha256, seconds in self.videos.finished() if finished is None else finished:
+            if sha256 is not None:
+                queue.record_video(self.factory, job, sha256)
+                log.info("episode %s: video drawn in %.2f s of CPU", job.episode_id, seconds)
 
     def jail_refusal(self, job: queue.Job) -> str | None:
         """Why this worker's jail may not run the job, if it may not."""

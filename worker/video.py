@@ -46,6 +46,11 @@ JPEG_QUALITY = 85
 FOURCC = "VP80"
 # What a video frame is drawn from: the joints' positions and the mocap bodies' poses (kinematics follow).
 POSE_STATE = mujoco.mjtState.mjSTATE_QPOS | mujoco.mjtState.mjSTATE_MOCAP_POS | mujoco.mjtState.mjSTATE_MOCAP_QUAT
+# What a backend's reset may change in the model itself, besides the state (Meta-World moves its goal site and
+# objects' bodies per layout, LIBERO its fixtures, Lift sizes its cube, robosuite colours its sites).
+MUTABLE_MODEL_FIELDS = ("body_pos", "body_quat", "geom_pos", "geom_quat", "geom_size", "geom_rgba", "site_pos",
+                        "site_quat", "site_size", "site_rgba", "cam_pos", "cam_quat", "light_pos", "light_dir",
+                        "mat_rgba")
 
 def scene_rig(backend: Backend, size: int) -> CameraRig:
     rig = CameraRig(backend.model, backend.data, base_body=None, size=size)
@@ -139,13 +144,27 @@ class Recorder:
         """The scene camera's view of each recorded state, drawn on a scratch copy of the simulator's data."""
         if not self.states:
             return []
-        model, data, rig = _scene_view(self.backend, self.size)
-        frames = []
-        for state in self.states:
-            mujoco.mj_setState(model, data, state, POSE_STATE)
-            mujoco.mj_forward(model, data)
-            frames.append(upright(self.backend, rig.rgb(self.camera)))
-        return frames
+        _, data, rig = _scene_view(self.backend, self.size)
+        return draw(rig, data, self.camera, self.states, self.backend.descriptor.upright_turns)
+
+    def recording(self) -> dict:
+        """What another process needs to draw and encode the video (worker/video_worker.py): the model's
+        fields that an episode's reset may change, the states, and how to draw them."""
+        model = self.backend.model
+        return {"fields": {name: np.array(getattr(model, name)) for name in MUTABLE_MODEL_FIELDS},
+                "states": self.states, "camera": self.camera, "size": self.size, "fps": self.fps,
+                "turns": self.backend.descriptor.upright_turns, "groups": self.backend.descriptor.visual_geom_groups}
+
+
+def draw(rig: CameraRig, data: mujoco.MjData, camera: str, states: list[np.ndarray], turns: int) -> list[np.ndarray]:
+    """`camera`'s view of each pose state, upright: drawn on `data` (the rig's) with its kinematics computed."""
+    frames = []
+    for state in states:
+        mujoco.mj_setState(rig.model, data, state, POSE_STATE)
+        mujoco.mj_forward(rig.model, data)
+        rgb = rig.rgb(camera)
+        frames.append(np.ascontiguousarray(np.rot90(rgb, turns)) if turns else rgb)
+    return frames
 
 
 # A backend's scene camera, kept with the backend for as long as it lives (a warm world's next episode

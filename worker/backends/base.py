@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import abc
+import functools
 import time
 from importlib.metadata import version
 from typing import TYPE_CHECKING
@@ -9,6 +10,9 @@ import numpy as np
 
 if TYPE_CHECKING:
     from worker.backends.descriptor import Descriptor
+
+
+_version = functools.cache(version)  # read from the installed metadata once per process, not per episode
 
 
 class EpisodeEnded(Exception):
@@ -35,16 +39,26 @@ class Backend(abc.ABC):
     control_period: float  # seconds per control step
     arms: tuple[str, ...] = ("right",)
 
+    resettable = False  # reset(seed) starts a new episode on this world as a fresh build for the seed would
+
     def __init__(self, *, horizon: int, cameras: list[str]):
-        self.horizon = horizon
         self.cameras = list(cameras)
-        self.steps = 0
-        self.succeeded = False
+        self._new_episode(horizon)
         self.stop_on_success = False  # demonstrators only: end the recording once the task is done
-        self.physics_seconds = 0.0
         self.observer = None  # called with each control step's action before it is applied (demonstrators)
         self.step_hook = None  # called with the backend after each control step (the episode's video)
         self.watchdog = None  # () -> a reason to end the episode now, or None (set by the episode runner)
+
+    def _new_episode(self, horizon: int) -> None:
+        self.horizon = horizon
+        self.steps = 0
+        self.succeeded = False
+        self.physics_seconds = 0.0
+
+    def reset(self, seed: int, horizon: int) -> None:
+        """Put this world in the start state of `seed`, exactly as building it anew for that seed would
+        (same state, same random streams onwards), without rebuilding it; only where `resettable`."""
+        raise NotImplementedError(f"{type(self).__name__} is rebuilt for every episode")
 
     @property
     def sim_time(self) -> float:
@@ -126,7 +140,7 @@ class Backend(abc.ABC):
 
     def versions(self) -> dict:
         """The versions of what changes this backend's results (recorded with every result)."""
-        return {package: version(package) for package in self.descriptor.packages}
+        return {package: _version(package) for package in self.descriptor.packages}
 
     def close(self) -> None:
         """Release renderers and simulator memory."""

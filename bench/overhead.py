@@ -1,0 +1,315 @@
+"""The harness's own cost, measured against the bare simulator: per built-in backend, the same policy
+program on the same seeds run side by side
+
+  (a) direct: in this process, against the backend, the API served by direct calls (the worker session's
+      own dispatch, with the same argument mapping; no jail, no channel, no budgets, no trace, no
+      database, no video);
+  (b) stack: through the whole stack, a real WorkerLoop on a temporary SQLite database (queue claim, the
+      worker's world, zygote fork, jail, channel, session with budgets and trace, result recorded), with
+      the episode video off and on;
+
+asserting that each seed's trajectory (steps, success, final simulator state) is the same in all three.
+Printed per backend: the median episode wall time of each, the ratios, and where the time goes.
+Worlds are warm in both (built once per task, reset by seed, where the simulator allows it): one
+untimed warm-up episode per mode first.
+
+    .venv/bin/python bench/overhead.py [--seeds 3]          # Meta-World, robosuite one and two arms
+    .venv-libero/bin/python bench/overhead.py               # LIBERO
+
+Targets (issue 18): stack / direct <= 1.05 with the video off; the video <= 10% of an episode when on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path[:] = [str(ROOT)] + [p for p in sys.path if p != str(ROOT / "bench")]  # bench/libero.py hides libero
+
+import numpy as np  # noqa: E402
+
+import worker  # noqa: E402,F401  (headless rendering before mujoco)
+from core import queue  # noqa: E402
+from core.blobs import BlobStore  # noqa: E402
+from core.config import Settings  # noqa: E402
+from core.database import make_engine, make_sessionmaker, transaction, upgrade  # noqa: E402
+from core.models.runs import Episode  # noqa: E402
+from sandbox.api_spec import validate  # noqa: E402
+from sandbox.child import Api, ApiError, run_program  # noqa: E402
+from server.auth.service import Principal  # noqa: E402
+from server.catalog.service import sync_builtin  # noqa: E402
+from server.programs.service import submit  # noqa: E402
+from server.runs.service import create_dev_run  # noqa: E402
+from worker.backends import EpisodeEnded, available  # noqa: E402
+from worker.episode import EpisodeSpec  # noqa: E402
+from worker.main import WorkerLoop, spec_for  # noqa: E402
+from worker.perception import Perception  # noqa: E402
+from worker.session import ApiSession  # noqa: E402
+from worker.worlds import Worlds, world_key  # noqa: E402
+
+ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
+EXAMPLES = ROOT / "examples"
+WARM_UP_SEED = 65
+# Both arms: look, reach over the hammer's handle with robot0, close on it, lift; robot1 comes to meet it.
+TWO_ARMS = '''
+def run(api):
+    frame = api.capture("agentview")
+    masks = api.sam3("hammer handle")
+    ys, xs = masks[0]["mask"].nonzero() if masks else ([64], [64])
+    handle = api.deproject(int(sum(xs) / len(xs)), int(sum(ys) / len(ys)))
+    down = api.tool_rotation(0)
+    api.grip(0.08, arm=0)
+    api.move([handle[0], handle[1], handle[2] + 0.1], down, arm=0)
+    api.move([handle[0], handle[1], handle[2] + 0.01], down, arm=0)
+    api.grip(0.0, arm=0)
+    api.move([handle[0], handle[1], handle[2] + 0.2], down, arm=0)
+    meet = api.eef(0)["pos"]
+    other = api.eef(1)["pos"]
+    api.move([meet[0], (meet[1] + other[1]) / 2 + 0.1, meet[2]], arm=1)
+    api.grip(0.0, arm=1)
+    api.capture("agentview")
+'''
+CASES = [  # (label, cell, program)
+    ("metaworld", "mw.pick-place.stock.k0", EXAMPLES / "metaworld_pick_place.py"),
+    ("robosuite one arm", "rs.lift.stock.k0", EXAMPLES / "robosuite_lift.py"),
+    ("robosuite two arms", "rs.two-arm-handover.stock.k0", TWO_ARMS),
+    ("libero", "lp.object.0.stock.k0", EXAMPLES / "libero" / "libero_object_alphabet_soup.py"),
+]
+MODES = ("direct", "stack, video off", "stack, video on")
+PARTS = ("setup", "physics", "rendering", "serving", "program", "video", "hand-over", "harness", "queue",
+         "video proc")
+
+
+@dataclass
+class Measured:
+    wall: float
+    parts: dict
+    outcome: tuple  # (steps, success, exit reason)
+    final: np.ndarray = field(repr=False)
+
+
+class _Ended(BaseException):
+    """The episode is over (the horizon): in the jail the worker stops answering; here the program stops."""
+
+
+class DirectChannel:
+    """What the program's Api sends its calls to: here the worker session's own dispatch, called directly."""
+
+    def __init__(self, session: ApiSession):
+        self.session = session
+        self.serving = 0.0
+        self.ended: str | None = None
+
+    def call(self, name: str, args: list):
+        started = time.perf_counter()
+        try:
+            call, kwargs = validate(name, args)  # the worker's mapping of the arguments, so the backend sees the same
+            return self.session._dispatch(call.name, kwargs)  # the session's dispatch: no budget, no trace
+        except EpisodeEnded as ended:
+            self.ended = ended.reason
+            raise _Ended() from None
+        except ValueError as exc:
+            raise ApiError(str(exc)) from None
+        finally:
+            self.serving += time.perf_counter() - started
+
+
+def final_state(world) -> np.ndarray:
+    return np.concatenate([[world.steps], world.data.qpos, world.data.qvel])
+
+
+def perception(spec: EpisodeSpec, world) -> Perception:
+    oracle = getattr(world.descriptor, "oracle_perception", None)  # as the runner makes it
+    return Perception(spec.objects) if oracle is None else Perception(spec.objects, oracle=oracle)
+
+
+def direct_episode(worlds: Worlds, spec: EpisodeSpec) -> Measured:
+    started = time.perf_counter()
+    world, _ = worlds.take(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
+                           scene=spec.scene)
+    session = ApiSession(world, spec.budgets, perception(spec, world))
+    setup = time.perf_counter() - started
+    channel = DirectChannel(session)
+    running = time.perf_counter()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        status, error = run_program(spec.source, Api(channel))
+    ran = time.perf_counter() - running
+    exit_reason = channel.ended or status
+    if status == "raised" and channel.ended is None:
+        raise RuntimeError(f"the program raised in-process: {error}")
+    parts = {"setup": setup, "physics": world.physics_seconds, "rendering": session.rendering_seconds,
+             "serving": channel.serving - world.physics_seconds - session.rendering_seconds,
+             "program": ran - channel.serving}
+    measured = Measured(time.perf_counter() - started, parts, (world.steps, world.succeeded, exit_reason),
+                        final_state(world))
+    worlds.give_back(world, world_key(spec.backend, spec.env_name, spec.scene, spec.cameras))
+    return measured
+
+
+class Stack:
+    """A worker loop on a temporary SQLite database, run one claimed episode at a time in this process."""
+
+    def __init__(self, data_dir: Path):
+        url = f"sqlite:///{data_dir}/encore.db"
+        upgrade(url)
+        self.sessions = make_sessionmaker(make_engine(url))
+        with transaction(self.sessions) as session:
+            sync_builtin(session)
+        self.loop = WorkerLoop(Settings(data_dir=data_dir / "data", database_url=url, workers=1, lease_seconds=120),
+                               name="overhead-bench")
+        queue.register_worker(self.loop.factory, self.loop.owner, os.getpid(), {})
+        self.media = BlobStore(data_dir / "data")
+        self.finals: list[np.ndarray] = []
+        self.video_after = 0.0
+        worlds, runner = self.loop.runner.worlds, self.loop.runner
+        give_back, hand_over = worlds.give_back, self.loop.hand_over_video
+
+        def keep_final(world, key, reusable=True):  # the world's state as its episode left it
+            self.finals.append(final_state(world))
+            give_back(world, key, reusable)
+
+        def timed_hand_over(job):
+            started = time.perf_counter()
+            hand_over(job)
+            self.video_after = time.perf_counter() - started
+
+        worlds.give_back, self.loop.hand_over_video = keep_final, timed_hand_over
+        self.versions: dict[str, int] = {}
+        runner.zygote.ensure_running()
+
+    def queue_episode(self, cell: str, source: str, seed: int) -> None:
+        with transaction(self.sessions) as session:
+            if cell not in self.versions:
+                self.versions[cell] = submit(session, ADMIN, cell, source)[0].id
+            create_dev_run(session, ADMIN, self.versions[cell], [seed])
+
+    def claim(self) -> tuple[queue.Job, float]:
+        started = time.perf_counter()
+        job = queue.claim(self.loop.factory, self.loop.owner, 120)
+        return job, time.perf_counter() - started
+
+    def episode(self, job: queue.Job, claimed: float, video: bool) -> Measured:
+        self.loop.runner.media = self.media if video else None
+        self.finals.clear()
+        self.video_after = 0.0
+        started = time.perf_counter()
+        self.loop.execute(job)
+        wall = claimed + time.perf_counter() - started
+        drawn = self.loop.videos.finished(wait=True, timeout=300) if video else []  # the video process, after
+        self.loop.attach_videos(drawn)
+        with self.sessions() as session:
+            row = session.get(Episode, job.episode_id)
+            timing, outcome = dict(row.timing), (row.steps, bool(row.success), row.exit_reason)
+            episode_wall = row.wall_time
+            if video and not row.video:
+                raise RuntimeError(f"episode {job.episode_id} has no video")
+        parts = {k: timing.get(k, 0.0) for k in ("setup", "physics", "rendering", "program", "video", "harness")}
+        parts["hand-over"] = self.video_after  # the recording to the video process, after the result
+        parts["queue"] = wall - episode_wall - self.video_after  # claim, record the result
+        if video:
+            parts["video proc"] = sum(seconds for _, _, seconds in drawn)  # CPU seconds, in the video process
+        return Measured(wall, parts, outcome, self.finals[-1])
+
+    def close(self) -> None:
+        self.loop.close()
+
+
+def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int]) -> dict:
+    measured = {mode: [] for mode in MODES}
+    for seed in [WARM_UP_SEED, *seeds]:
+        runs = {}
+        stack.queue_episode(cell, source, seed)
+        job, claimed = stack.claim()
+        runs["direct"] = direct_episode(direct_worlds, spec_for(job))
+        runs["stack, video off"] = stack.episode(job, claimed, video=False)
+        stack.queue_episode(cell, source, seed)
+        job, claimed = stack.claim()
+        runs["stack, video on"] = stack.episode(job, claimed, video=True)
+        reference = runs["direct"]
+        for mode, run in runs.items():
+            if run.outcome[:2] != reference.outcome[:2] or not np.array_equal(run.final, reference.final):
+                raise AssertionError(f"{cell} seed {seed}: {mode} took another trajectory "
+                                     f"({run.outcome} vs direct {reference.outcome})")
+        if seed != WARM_UP_SEED:
+            for mode, run in runs.items():
+                measured[mode].append(run)
+    return measured
+
+
+def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
+    steps = [m.outcome[0] for m in measured["direct"]]
+    wins = sum(m.outcome[1] for m in measured["direct"])
+    print(f"\n{label}: {cell}, seeds {seeds[0]}-{seeds[-1]}: the same trajectories in all three "
+          f"(steps {steps}, {wins}/{len(steps)} successes)")
+    print(f"  {'median s':<18}" + "".join(f"{p:>11}" for p in PARTS) + f"{'episode':>10}{'ratio':>8}")
+    base = statistics.median(m.wall for m in measured["direct"])
+    for mode in MODES:
+        runs = measured[mode]
+        cells = []
+        for part in PARTS:
+            values = [m.parts[part] for m in runs if part in m.parts]
+            cells.append(f"{statistics.median(values):>11.3f}" if values else f"{'-':>11}")
+        wall = statistics.median(m.wall for m in runs)
+        print(f"  {mode:<18}" + "".join(cells) + f"{wall:>10.3f}{wall / base:>8.3f}")
+    on = measured["stack, video on"]
+    worker_share = statistics.median((m.parts["video"] + m.parts["hand-over"]) / m.wall for m in on)
+    path = statistics.median(m.parts["video"] / m.wall for m in on)
+    process_share = statistics.median(m.parts["video proc"] / m.wall for m in on)
+    off = statistics.median(m.wall for m in measured["stack, video off"])
+    print(f"  stack/direct, video off: {off / base:.3f} (target <= 1.05); the video with it on: "
+          f"{worker_share:.1%} of an episode's time in the worker ({path:.1%} before the result; target <= 10%), "
+          f"and {process_share:.1%} of it in CPU time of the video process (nice 19, on any idle CPU)")
+    direct, stacked = (_medians(measured[mode]) for mode in ("direct", "stack, video off"))
+    print("  where the difference (video off) goes: "
+          f"setup {stacked['setup'] - direct['setup']:+.3f} s (zygote fork, handshake), "
+          f"program+channel {stacked['program'] - direct['program']:+.3f} s, "
+          f"serving+harness {stacked['harness'] - direct['serving']:+.3f} s (validation, budgets, trace), "
+          f"queue {stacked['queue']:+.3f} s (claim, result), "
+          f"physics {stacked['physics'] - direct['physics']:+.3f} s, rendering {stacked['rendering'] - direct['rendering']:+.3f} s")
+
+
+def _medians(runs: list[Measured]) -> dict:
+    return {part: statistics.median(m.parts.get(part, 0.0) for m in runs) for part in PARTS}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3, help="development seeds from 51 (default 3)")
+    parser.add_argument("--only", help="one backend label (e.g. metaworld)")
+    args = parser.parse_args()
+    os.sched_setaffinity(0, {0})  # as a worker pins itself, its zygote and its programs to one CPU
+    seeds = list(range(51, 51 + args.seeds))
+    cases = [(label, cell, program) for label, cell, program in CASES
+             if cell_backend(cell) in available() and (args.only is None or args.only == label)]
+    with tempfile.TemporaryDirectory(prefix="encore-overhead-") as tmp:
+        stack = Stack(Path(tmp))
+        direct_worlds = Worlds()
+        try:
+            for label, cell, program in cases:
+                source = program.read_text() if isinstance(program, Path) else program
+                started = time.monotonic()
+                measured = bench_case(stack, direct_worlds, cell, source, seeds)
+                report(label, cell, seeds, measured)
+                print(f"  ({time.monotonic() - started:.0f} s for this backend)")
+        finally:
+            direct_worlds.close()
+            stack.close()
+
+
+def cell_backend(cell: str) -> str:
+    from server.catalog.builtin import backend_of, task_by_id
+
+    return backend_of(task_by_id(cell.rsplit(".", 2)[0]))
+
+
+if __name__ == "__main__":
+    main()
