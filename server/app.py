@@ -25,6 +25,7 @@ from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
 from server.programs.endpoints import router as programs_router
 from server.runs.endpoints import router as runs_router
+from server.trials.endpoints import router as trials_router
 from web.pages import router as pages_router
 
 API_PREFIX = "/api/v1"
@@ -44,7 +45,7 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     # holding a session then always finds a thread and a connection to finish with.
     app.state.database_slots = anyio.CapacityLimiter(settings.http_threads)
     for router in (keys_router, catalog_router, programs_router, runs_router, packs_router, jobs_router,
-                   leaderboard_router, agents_router):
+                   leaderboard_router, agents_router, trials_router):
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
     openapi.install(app)

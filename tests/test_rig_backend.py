@@ -184,7 +184,7 @@ def test_a_program_runs_on_the_simulated_rig_and_nobody_but_a_judge_says_it_succ
                 print(type(exc).__name__, exc)
     """, wall_seconds=60))
     assert result.exit_reason == "returned", (result.error, result.output)
-    assert result.success is False  # no predicate on the rig: a person judges
+    assert result.success is None  # no predicate on the rig: a person judges
     assert "frame [256, 256, 3] True" in result.output or "frame (256, 256, 3) True" in result.output
     assert "ApiError sam3 and ground are unavailable" in result.output  # no renderer oracle on the rig
     assert "outside the rig's workspace" in result.output

@@ -87,6 +87,9 @@ def _sealed_band(cell, sealed, frozen, principal) -> Safe:
         note = "" if sealed.finished_at else (
             '<p class="sealed-note">Until the whole band has finished only the number of finished episodes is '
             'shown; then every outcome is released at once.</p>')
+        if cell.task.judge == "human":  # the rig: trial by trial, judged by a person (web/rig_pages.py)
+            note += f'<p>{link(f"/cells/{cell.id}/trials", "Trials: the operator and the judge")}</p>'
+
         return Safe(f'<div class="card" {run_attrs(sealed, reload_when_done=True)}>'
                     f'<p>{link(f"/runs/{sealed.id}", f"run {sealed.id}")} on seeds {esc(seeds_text(sealed.seeds))}: '
                     f'{progress(out)}</p>{note}</div>')

@@ -67,7 +67,8 @@ def leaderboard_page(request: Request):
     shown = [c for c in board["cells"] if c["versions"] or c["sealed_state"] != "not frozen"]
     body += section("Cells", table(
         ["cell", "sealed", "success", "versions", "dev episodes", "first dev success"],
-        [[link(f"/cells/{c['cell']}", c["cell"]), badge(c["sealed_state"], SEALED_STATES.get(c["sealed_state"], "")),
+        [[link(f"/cells/{c['cell']}", c["cell"]) + (badge("human-judged") if c.get("judged_by") == "human" else ""),
+          badge(c["sealed_state"], SEALED_STATES.get(c["sealed_state"], "")),
           f'{c["successes"]}/{c["episodes"]} ({percent(c["success_rate"])})' if c["success_rate"] is not None else "-",
           c["versions"], c["dev_episodes"],
           f'v{c["first_dev_success_version"]}' if c["first_dev_success_version"] else "-"] for c in shown]),

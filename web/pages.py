@@ -10,11 +10,11 @@ from __future__ import annotations
 
 from fastapi import APIRouter
 
-from web import (admin_pages, agent_pages, catalog_pages, cell_pages, leaderboard_pages, pack_pages, run_pages,
-                 session_pages, version_pages)
+from web import (admin_pages, agent_pages, catalog_pages, cell_pages, leaderboard_pages, pack_pages, rig_pages,
+                 run_pages, session_pages, version_pages)
 
 TOPICS = (session_pages, catalog_pages, cell_pages, version_pages, pack_pages, run_pages, leaderboard_pages,
-          agent_pages, admin_pages)
+          agent_pages, admin_pages, rig_pages)
 
 router = APIRouter(include_in_schema=False)
 for topic in TOPICS:

@@ -32,6 +32,8 @@ class Task(Base):
     cameras: Mapped[list] = mapped_column(JSONDoc)
     notes: Mapped[str] = mapped_column(Text, default="")  # backend facts every brief states
     objects: Mapped[dict] = mapped_column(JSONDoc, default=dict)  # prompt phrase -> scene names (oracle)
+    # Who decides an episode's success: the benchmark's predicate, or a person (the rig: server/trials/).
+    judge: Mapped[str] = mapped_column(String(16), default="predicate", server_default="predicate")
 
     suite: Mapped[Suite] = relationship(lazy="joined")
 
@@ -64,6 +66,7 @@ class Cell(Base):
         ForeignKey("program_versions.id", use_alter=True, name="fk_cells_frozen_version_id_program_versions")
     )
     frozen_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    frozen_by_key_id: Mapped[int | None] = mapped_column(ForeignKey("api_keys.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
 
     task: Mapped[Task] = relationship(lazy="joined")

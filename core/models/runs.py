@@ -11,6 +11,7 @@ from core.database import Base, JSONDoc, UTCDateTime, utcnow
 class EpisodeState:
     QUEUED = "queued"
     LEASED = "leased"
+    HELD = "held"  # a human-judged trial waiting for its operator: no worker claims it (server/trials/)
     DONE = "done"  # the program ran; its result is recorded (success or not)
     FAILED = "failed"  # infrastructure failure after the allowed attempts
 
@@ -38,6 +39,7 @@ class Run(Base):
     created_by_key_id: Mapped[int | None] = mapped_column(ForeignKey("api_keys.id", ondelete="SET NULL"))
     created_at: Mapped[datetime] = mapped_column(UTCDateTime, default=utcnow)
     finished_at: Mapped[datetime | None] = mapped_column(UTCDateTime)
+    judged_at: Mapped[datetime | None] = mapped_column(UTCDateTime)  # a human-judged band's last judgment
 
     episodes: Mapped[list["Episode"]] = relationship(
         back_populates="run", order_by="Episode.seed", lazy="selectin"

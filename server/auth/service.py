@@ -15,12 +15,12 @@ from core.models.auth import ApiKey
 from core.models.catalog import Cell
 from server.errors import Invalid, NotFound
 
-ROLES = ("admin", "agent")
+ROLES = ("admin", "agent", "judge")  # a judge marks human-judged trials of its cells (server/trials/)
 
 
 @dataclass(frozen=True)
 class Principal:
-    """Who is calling: an admin sees everything; an agent only its cells."""
+    """Who is calling: an admin sees everything; an agent (or a judge) only its cells."""
 
     key_id: int
     role: str
@@ -50,8 +50,8 @@ def _digest(key: str) -> str:
 def create_key(session: Session, role: str, cell_ids: list[str], name: str = "") -> tuple[ApiKey, str]:
     if role not in ROLES:
         raise Invalid(f"role must be one of {', '.join(ROLES)}, not {role!r}")
-    if role == "agent" and not cell_ids:
-        raise Invalid("an agent key needs at least one cell")
+    if role in ("agent", "judge") and not cell_ids:
+        raise Invalid(f"an {role} key needs at least one cell")
     if role == "admin" and cell_ids:
         raise Invalid("an admin key sees every cell; do not scope it")
     cells = []

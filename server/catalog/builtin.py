@@ -76,6 +76,10 @@ class TaskDef:
     objects: dict[str, list[str]]
     axes: dict[str, Axis] = field(default_factory=lambda: {"stock": STOCK, "pos": POS})
     budgets: dict = field(default_factory=lambda: dict(DEFAULT_BUDGETS))
+    judge: str = "predicate"  # or "human": a person judges each sealed trial (the rig)
+    sealed_band: tuple[int, int] = SEALED_BAND
+    arms: tuple[str, ...] | None = None  # the arms it has cells for (None: every arm)
+    scripted_demos: bool = True  # False: its demonstrations are recorded by people (teleoperation) and uploaded
 
 
 SUITES = [
@@ -143,6 +147,12 @@ from server.catalog import libero_catalog  # noqa: E402
 SUITES += libero_catalog.suite_defs(SuiteDef)
 TASKS += libero_catalog.tasks(TaskDef, Axis)
 
+# The bimanual WidowX AI rig, judged by a person (server/catalog/rig_catalog.py).
+from server.catalog import rig_catalog  # noqa: E402
+
+SUITES += rig_catalog.suite_defs(SuiteDef)
+TASKS += rig_catalog.tasks(TaskDef, Axis)
+
 
 @dataclass(frozen=True)
 class CellDef:
@@ -180,13 +190,15 @@ def cells() -> list[CellDef]:
     return [
         CellDef(cell_id(task.id, name, arm), task.id, name, arm, axis.intent or task.intent, dict(task.budgets),
                 axis.env_name, dict(axis.scene), [] if arm == "k0" else [task.id],
-                dev_episodes=ARM_DEV_EPISODES.get(arm, DEV_EPISODES))
+                dev_episodes=ARM_DEV_EPISODES.get(arm, DEV_EPISODES), sealed_band=task.sealed_band)
         for task in TASKS
         for name, axis in task.axes.items()
-        for arm in ARMS
+        for arm in (task.arms or ARMS)
         if name == "stock" or arm not in ABLATION_ARMS
     ]
 
 
 def task_notes(task: TaskDef) -> str:
+    if task.judge == "human":  # the rig: no renderer, so no oracle (its notes say how perception is served)
+        return task.notes
     return f"{task.notes}\n{ORACLE_NOTE.format(names=', '.join(repr(n) for n in task.objects))}"

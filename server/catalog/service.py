@@ -15,7 +15,7 @@ def sync_builtin(session: Session) -> None:
         session.merge(Suite(id=s.id, name=s.name, backend=s.backend, description=s.description))
     for t in builtin.TASKS:
         session.merge(Task(id=t.id, suite_id=t.suite_id, env_name=t.env_name, intent=t.intent, horizon=t.horizon,
-                           cameras=t.cameras, notes=builtin.task_notes(t), objects=t.objects))
+                           cameras=t.cameras, notes=builtin.task_notes(t), objects=t.objects, judge=t.judge))
     session.flush()
     for c in builtin.cells():
         _check_bands(c.id, c.dev_band, c.sealed_band)

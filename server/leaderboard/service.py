@@ -17,7 +17,7 @@ from server.auth.service import Principal
 from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
 from core.models.runs import Run
-from server.runs.visibility import shows_dev_success
+from server.runs.visibility import released as sealed_released, shows_dev_success
 
 
 @dataclass
@@ -40,6 +40,7 @@ class CellResult:
     dev_success_shown: bool = True  # False: the caller may not see this cell's development success
     agent_hours: float | None = None
     output_tokens: int | None = None
+    judged_by: str = "predicate"  # or "human": a person judged each sealed trial (the rig)
 
 
 def cell_results(session: Session, principal: Principal) -> list[CellResult]:
@@ -61,7 +62,7 @@ def _result(session: Session, cell: Cell) -> CellResult:
                                    .where(ProgramVersion.cell_id == cell.id)).all())
     sealed = next((r for r in runs if r.kind == "sealed"), None)
     by_version = {numbers[version_id]: tally for version_id, tally in _dev_tallies(runs).items()}
-    released = sealed is not None and sealed.finished_at is not None
+    released = sealed is not None and sealed_released(sealed)
     agents = list(session.scalars(select(AgentSession).where(AgentSession.cell_id == cell.id)))
     scored = [e for e in sealed.episodes if e.state == "done"] if released else []
     return CellResult(
@@ -78,6 +79,7 @@ def _result(session: Session, cell: Cell) -> CellResult:
         dev_success_by_version=dict(sorted(by_version.items())),
         agent_hours=round(sum(a.hours or 0 for a in agents), 4) if agents else None,
         output_tokens=sum(a.output_tokens for a in agents) if agents else None,
+        judged_by=cell.task.judge,
     )
 
 
@@ -196,7 +198,7 @@ def leaderboard(session: Session, principal: Principal) -> dict:
 
 CSV_COLUMNS = ["cell", "suite", "task", "axis", "arm", "sealed_state", "frozen_version", "successes", "episodes",
                "success_rate", "infrastructure_failures", "versions", "dev_episodes", "first_dev_success_version",
-               "agent_hours", "output_tokens"]
+               "agent_hours", "output_tokens", "judged_by"]
 
 
 def csv_text(session: Session, principal: Principal) -> str:

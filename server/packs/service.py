@@ -103,6 +103,8 @@ def enqueue_builtin_recordings(session: Session, only: set[str] | None = None) -
     for task in builtin.TASKS:
         if task.id not in drawing or task.id in recorded or task.id in pending or (only and task.id not in only):
             continue
+        if not task.scripted_demos:  # the rig's: teleoperated on the hardware, then uploaded
+            continue
         payload = {"count": BUILTIN_DEMOS, "allowed_envs": _allowed_envs(task.id),
                    "arms": {arm: list(entry) for arm, entry in builtin.ARMS.items()}}
         queued.append(jobs.enqueue(session, JobKind.RECORD, payload, requires=builtin.backend_of(task),

@@ -58,7 +58,7 @@ def freeze(session: Session, principal: Principal, version_id: int) -> ProgramVe
     # One conditional update: of two concurrent freezes exactly one matches the row (no read-then-write).
     frozen = session.execute(
         update(Cell).where(Cell.id == version.cell_id, Cell.frozen_version_id.is_(None))
-        .values(frozen_version_id=version.id, frozen_at=utcnow())
+        .values(frozen_version_id=version.id, frozen_at=utcnow(), frozen_by_key_id=principal.key_id)
     ).rowcount
     if frozen != 1:
         current = session.scalar(select(Cell.frozen_version_id).where(Cell.id == version.cell_id))

@@ -11,6 +11,7 @@ from server.catalog import development
 from core.models.catalog import Cell
 from server.errors import Conflict, Invalid, NotFound
 from server.programs.service import get_version
+from server.trials import service as trials
 from core.models.runs import ONE_SEALED_RUN_PER_CELL, Episode, Run
 
 MAX_SEEDS_PER_RUN = 100
@@ -92,6 +93,9 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
         if ONE_SEALED_RUN_PER_CELL not in str(exc.orig) and "runs.cell_id" not in str(exc.orig):
             raise
         raise Conflict(f"cell {cell_id} was already sealed; a cell is evaluated once") from None
+    if cell.task.judge == "human":  # trial by trial, as its operator confirms each scene (server/trials/)
+        trials.open_band(session, run)
+        return run
     # Workers claim by episode id: ids in a secret random order keep which seed runs when (and so each
     # seed's duration) unknowable while the band is sealed.
     order = list(seeds)

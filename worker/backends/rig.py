@@ -52,6 +52,7 @@ DESCRIPTOR = Descriptor(
     scene_camera=None,  # no renderer: the captures and the initial state's frames are the record
     packages=("trossen_arm", "numpy"),
     oracle_perception=False,
+    judge="human",
     needs_env=rig_config.ENV_VAR,
 )
 

@@ -1,0 +1,143 @@
+"""A human-judged sealed band on a rig cell, trial by trial: held until the operator confirms each scene, run
+one at a time, marked by a judge key that did not develop the cell, sealed to everyone until the last
+verdict; then released at once, and the leaderboard says the cell was judged by a person."""
+
+from __future__ import annotations
+
+import pytest
+
+from core import queue
+from core.database import transaction
+from server.auth.service import create_key
+from tests.conftest import auth
+
+API = "/api/v1"
+CELL = "rig.cube-handover.stock.k0"
+SOURCE = "def run(api):\n    api.eef(0)\n"
+NOTE_MARKER = "judge-note-marker"
+
+
+@pytest.fixture
+def rig_keys(sessions):
+    with transaction(sessions) as session:
+        keys = {role: create_key(session, kind, cells)[1] for role, kind, cells in (
+            ("admin", "admin", []), ("agent", "agent", [CELL]), ("judge", "judge", [CELL]),
+            ("author", "judge", [CELL]), ("freezer", "judge", [CELL]),
+            ("elsewhere", "judge", ["rig.cup-inversion.stock.k0"]))}
+    return keys
+
+
+@pytest.fixture
+def sealed(client, rig_keys):
+    agent = auth(rig_keys["agent"])
+    version = client.post(f"{API}/cells/{CELL}/versions", json={"source": SOURCE}, headers=agent).json()
+    # Two judge keys that took part in development: one submitted a version of the cell, one froze it.
+    client.post(f"{API}/cells/{CELL}/versions", json={"source": SOURCE + "# mine\n"}, headers=auth(rig_keys["author"]))
+    assert client.post(f"{API}/versions/{version['id']}/freeze", headers=auth(rig_keys["freezer"])).status_code == 200
+    run = client.post(f"{API}/cells/{CELL}/seal", headers=auth(rig_keys["admin"]))
+    assert run.status_code == 202, run.text
+    return run.json()
+
+
+def band(client, key):
+    response = client.get(f"{API}/cells/{CELL}/trials", headers=auth(key))
+    assert response.status_code == 200, response.text
+    return response.json()
+
+
+def run_on_the_rig(sessions, seed: int) -> None:
+    job = queue.claim(sessions, "rig-worker", 30, backends=["rig"])
+    assert job is not None and job.seed == seed and job.backend == "rig"
+    assert queue.record_result(sessions, job, {
+        "success": None, "exit_reason": "returned", "steps": 10, "sim_time": 0.5, "wall_time": 3.0,
+        "calls": {}, "error": None, "output": "", "trace": [], "timing": {},
+        "environment": {"initial_state": {"arms": {}, "frames": {}}}})
+
+
+def judge(client, key, number, success=True, note=None):
+    return client.post(f"{API}/cells/{CELL}/trials/{number}/judgment", json={"success": success, "note": note},
+                       headers=auth(key))
+
+
+def test_the_band_is_held_until_the_operator_confirms_each_trial_in_turn(client, rig_keys, sealed, sessions):
+    first = band(client, rig_keys["admin"])
+    assert first["size"] == 10 and first["next"] == 1 and first["under_way"] is None
+    assert {t["state"] for t in first["trials"]} == {"waiting"} and {t["episode_state"] for t in first["trials"]} == {"held"}
+    assert queue.claim(sessions, "rig-worker", 30, backends=["rig"]) is None  # nothing runs unconfirmed
+    out_of_turn = client.post(f"{API}/cells/{CELL}/trials/2/confirm", headers=auth(rig_keys["judge"]))
+    assert out_of_turn.status_code == 409 and "trial 1 comes first" in out_of_turn.json()["detail"]
+    confirmed = client.post(f"{API}/cells/{CELL}/trials/1/confirm", headers=auth(rig_keys["judge"]))
+    assert confirmed.status_code == 200 and confirmed.json()["under_way"] == 1 and confirmed.json()["next"] is None
+    second = client.post(f"{API}/cells/{CELL}/trials/2/confirm", headers=auth(rig_keys["admin"]))
+    assert second.status_code == 409 and "trial 1 is under way" in second.json()["detail"]
+    assert client.post(f"{API}/cells/{CELL}/trials/1/confirm", headers=auth(rig_keys["agent"])).status_code == 404
+    early = judge(client, rig_keys["judge"], 1)
+    assert early.status_code == 409 and "has not run yet" in early.json()["detail"]
+    run_on_the_rig(sessions, 1)
+    assert queue.claim(sessions, "rig-worker", 30, backends=["rig"]) is None  # trial 2 waits for its operator
+
+
+def test_only_a_judge_that_did_not_develop_the_cell_marks_a_trial(client, rig_keys, sealed, sessions):
+    client.post(f"{API}/cells/{CELL}/trials/1/confirm", headers=auth(rig_keys["admin"]))
+    run_on_the_rig(sessions, 1)
+    for key, status, words in (("agent", 403, "only a judge key"), ("admin", 403, "only a judge key"),
+                               ("author", 403, "developed or froze"), ("freezer", 403, "developed or froze"),
+                               ("elsewhere", 404, "no trials")):
+        response = judge(client, rig_keys[key], 1)
+        assert response.status_code == status and words in response.json()["detail"], (key, response.text)
+    assert judge(client, rig_keys["judge"], 1, note="x" * 2001).status_code == 422
+    assert judge(client, rig_keys["judge"], 1, True, NOTE_MARKER).status_code == 200
+    again = judge(client, rig_keys["judge"], 1, False)
+    assert again.status_code == 409 and "judged already" in again.json()["detail"]
+
+
+def test_verdicts_stay_sealed_until_the_last_trial_is_judged_then_all_are_released(client, rig_keys, sealed, sessions):
+    for number in range(1, 11):
+        assert client.post(f"{API}/cells/{CELL}/trials/{number}/confirm", headers=auth(rig_keys["admin"])).status_code == 200
+        run_on_the_rig(sessions, number)
+        assert judge(client, rig_keys["judge"], number, number % 2 == 1, NOTE_MARKER).status_code == 200
+        if number < 10:  # sealed to everyone, the judge included, through the band, the run and the board
+            for key in ("admin", "judge"):
+                body = client.get(f"{API}/cells/{CELL}/trials", headers=auth(key)).text
+                assert NOTE_MARKER not in body and '"success":true' not in body.replace(" ", "")
+            run = client.get(f"{API}/runs/{sealed['id']}", headers=auth(rig_keys["admin"])).json()
+            assert run["successes"] is None
+            assert client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=auth(rig_keys["admin"])).status_code == 404
+            row = next(c for c in client.get(f"{API}/leaderboard", headers=auth(rig_keys["admin"])).json()["cells"]
+                       if c["cell"] == CELL)
+            assert row["sealed_state"] == "running" and row["successes"] is None
+    final = band(client, rig_keys["judge"])
+    assert final["released"] and final["judged"] == 10 and final["next"] is None
+    assert [t["success"] for t in final["trials"]] == [n % 2 == 1 for n in range(1, 11)]
+    assert final["trials"][0]["note"] == NOTE_MARKER
+    episode = client.get(f"{API}/runs/{sealed['id']}/episodes/3", headers=auth(rig_keys["agent"])).json()
+    assert episode["success"] is True
+    row = next(c for c in client.get(f"{API}/leaderboard", headers=auth(rig_keys["admin"])).json()["cells"]
+               if c["cell"] == CELL)
+    assert row["sealed_state"] == "released" and row["judged_by"] == "human" and row["success_rate"] == 0.5
+    assert "judged_by" in client.get(f"{API}/leaderboard.csv", headers=auth(rig_keys["admin"])).text.splitlines()[0]
+
+
+def test_a_predicate_cell_has_no_trials(client, rig_keys):
+    response = client.get(f"{API}/cells/mw.pick-place.stock.k0/trials", headers=auth(rig_keys["admin"]))
+    assert response.status_code == 404 and "predicate" in response.json()["detail"]
+
+
+def test_the_dashboard_shows_the_operator_the_next_trial_and_the_judge_a_form(client, rig_keys, sealed, sessions):
+    client.cookies.set("encore_key", rig_keys["admin"])
+    page = client.get(f"/cells/{CELL}/trials")
+    assert page.status_code == 200 and "Scene arranged: run trial 1" in page.text
+    posted = client.post(f"/cells/{CELL}/trials/1/confirm", follow_redirects=False)
+    assert posted.status_code == 303
+    run_on_the_rig(sessions, 1)
+    client.cookies.set("encore_key", rig_keys["judge"])
+    page = client.get(f"/cells/{CELL}/trials")
+    assert 'action="/cells/rig.cube-handover.stock.k0/trials/1/judgment"' in page.text
+    posted = client.post(f"/cells/{CELL}/trials/1/judgment", data={"success": "true", "note": "clean handover"},
+                         follow_redirects=False)
+    assert posted.status_code == 303
+    assert band(client, rig_keys["judge"])["judged"] == 1
+    client.cookies.set("encore_key", rig_keys["author"])
+    assert "may not judge it" in client.get(f"/cells/{CELL}/trials").text
+    client.cookies.set("encore_key", rig_keys["admin"])
+    assert "human-judged" in client.get("/leaderboard").text

@@ -1,0 +1,81 @@
+"""The operator's and the judge's page of a human-judged sealed band (the rig): the next trial to arrange,
+a button to confirm its scene, each trial's state, and the judge's form for a trial that has run. Rules
+come from server/trials/service.py; verdicts appear once the whole band is judged."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Form, Request
+from fastapi.responses import RedirectResponse
+
+from server.params import MAX_INT
+from server.trials import service as trials
+from server.trials.schemas import band_out
+from web.access import acting, page, signed_in
+from web.html import Safe, badge, definition, esc, form, link, outcome_badge, page as html_page, section, table, when
+
+router = APIRouter()
+
+
+@router.get("/cells/{cell_id}/trials")
+@page
+def band_page(cell_id: str, request: Request):
+    with signed_in(request) as (session, principal):
+        found = trials.band(session, principal, cell_id)
+        out = band_out(found)
+        is_judge = principal.role == "judge"
+        barred = is_judge and trials.developed_by(session, found.cell, principal.key_id)
+        body = definition([("cell", link(f"/cells/{cell_id}", cell_id)), ("sealed run", link(f"/runs/{out.run}",
+                           f"run {out.run}")), ("trials", f"{out.judged} of {out.size} judged"),
+                           ("released", "yes" if out.released else "no: verdicts are shown once every trial is judged")])
+        body += section("Next trial", _next(cell_id, out), anchor="next")
+        if barred:
+            body += Safe('<p class="bad">This key developed or froze the cell: it may not judge it.</p>')
+        rows = [[t.number, badge(t.state, "good" if t.state == "judged" else ""), t.episode_state, when(t.confirmed_at),
+                 when(t.judged_at), outcome_badge(t.success, "done") if out.released else "sealed",
+                 esc(t.note or "") if out.released else "",
+                 _judge_form(cell_id, t) if is_judge and not barred and _runs_done(t) else ""]
+                for t in out.trials]
+        body += section("Trials", table(["trial", "state", "episode", "confirmed", "judged", "verdict", "note", ""], rows))
+        return html_page(f"Trials of {cell_id}", body, principal, crumbs=[("/cells", "cells"),
+                                                                        (f"/cells/{cell_id}", cell_id)])
+
+
+def _next(cell_id: str, out) -> Safe:
+    if out.under_way is not None:
+        return Safe(f"<p>Trial {out.under_way} is under way: it runs on the rig, then the judge marks it.</p>")
+    if out.next is None:
+        return Safe("<p>Every trial has run.</p>")
+    return Safe(f"<p>Arrange the scene for trial {out.next} (vary the initial state), then confirm. The harness "
+                "records every camera's frame and both arms' state before the program starts.</p>") + \
+        form(f"/cells/{cell_id}/trials/{out.next}/confirm", "", f"Scene arranged: run trial {out.next}",
+             confirm=f"Is the scene of trial {out.next} arranged and the rig clear of people?")
+
+
+def _runs_done(trial) -> bool:
+    return trial.state == "confirmed" and trial.episode_state in ("done", "failed")
+
+
+def _judge_form(cell_id: str, trial) -> Safe:
+    fields = Safe('<label><input type="radio" name="success" value="true" required> success</label> '
+                  '<label><input type="radio" name="success" value="false"> failure</label> '
+                  '<input type="text" name="note" maxlength="2000" placeholder="note (optional)">')
+    return form(f"/cells/{cell_id}/trials/{trial.number}/judgment", fields, "judge", cls="inline")
+
+
+@router.post("/cells/{cell_id}/trials/{number}/confirm")
+@page
+def confirm_trial(cell_id: str, number: int, request: Request):
+    with acting(request) as (session, principal):
+        trials.confirm(session, principal, cell_id, min(max(number, 0), MAX_INT))
+    return RedirectResponse(f"/cells/{cell_id}/trials", status_code=303)
+
+
+@router.post("/cells/{cell_id}/trials/{number}/judgment")
+@page
+def judge_trial(cell_id: str, number: int, request: Request, success: Annotated[bool, Form()],
+                note: Annotated[str, Form(max_length=trials.MAX_NOTE_CHARS)] = ""):
+    with acting(request) as (session, principal):
+        trials.judge(session, principal, cell_id, min(max(number, 0), MAX_INT), success, note.strip() or None)
+    return RedirectResponse(f"/cells/{cell_id}/trials", status_code=303)
