@@ -12,6 +12,7 @@ import hashlib
 import select
 import signal
 import time
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -19,13 +20,15 @@ import numpy as np
 from sandbox import jail, protocol, static_check
 from sandbox.launcher import JailUnavailable, ProgramProcess, ZygoteClient
 from worker import video
-from worker.backends import EpisodeEnded, make_backend
+from worker.backends import EpisodeEnded
 from worker.perception import Perception
 from worker.session import ApiSession
+from worker.worlds import Worlds, world_key
 
 DEFAULT_WALL_SECONDS = 300.0
 HELLO_SECONDS = 10.0  # from fork to the child's first message
 MAX_ERROR_CHARS = 20_000
+MAX_VERDICTS = 256
 
 
 class IntegrityError(Exception):
@@ -59,7 +62,6 @@ class EpisodeResult:
     trace: list
     environment: dict
     timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, video, harness
-    video: str | None = None  # sha256 of the scene camera's WebM in the media store
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -68,34 +70,81 @@ class EpisodeResult:
 class EpisodeRunner:
     """Runs episodes one after another through one zygote (a worker holds one of these).
 
-    `media` is where episode videos and captured frames go (a BlobStore); None records none."""
+    `media` is where episode videos and captured frames go (a BlobStore); None records none. An episode's
+    video is drawn after its result is recorded and before the next episode starts (which otherwise drops
+    it): here (`store_video`), or in another process (`hand_over_video`, as the worker does). Worlds are kept
+    warm between episodes (worker/worlds.py)."""
 
     def __init__(self, zygote: ZygoteClient | None = None, media=None):
         self.zygote = zygote or ZygoteClient()
         self.media = media
+        self.worlds = Worlds()
+        self._last: tuple | None = None  # the last episode's (world, its key, its recorder), until settled
+        self._verdicts: OrderedDict[str, static_check.Verdict] = OrderedDict()  # by source sha256
 
     @property
     def profile(self) -> list[str]:
         return self.zygote.ensure_running().profile
 
     def close(self) -> None:
+        self._settle()
+        self.worlds.close()
         self.zygote.close()
+
+    def store_video(self) -> tuple[str | None, float]:
+        """The last episode's video, drawn from its recorded states, encoded and stored now; (its sha256, the
+        seconds that took). Then its world goes back to be reset for the next episode."""
+        recorder = self._last[2] if self._last is not None else None
+        try:
+            if recorder is None or self.media is None:
+                return None, 0.0
+            return recorder.store_video(self.media), recorder.video_seconds
+        finally:
+            self._settle()
+
+    def hand_over_video(self, submit) -> bool:
+        """Hand the last episode's recording to `submit(model, recording)` (the worker's video process draws
+        it: worker/video_worker.py); then its world goes back to be reset. False if there was none."""
+        recorder = self._last[2] if self._last is not None else None
+        try:
+            if recorder is None or not recorder.states:
+                return False
+            submit(recorder.backend.model, recorder.recording())
+            return True
+        finally:
+            self._settle()
+
+    def _settle(self) -> None:
+        if self._last is not None:
+            world, key, _ = self._last
+            self._last = None
+            self.worlds.give_back(world, key)
+
+    def _verdict(self, spec: EpisodeSpec) -> static_check.Verdict:
+        """The static check's verdict on a source, once per worker (a run's episodes share one source)."""
+        if spec.sha256 not in self._verdicts:
+            self._verdicts[spec.sha256] = static_check.check(spec.source)
+            while len(self._verdicts) > MAX_VERDICTS:
+                self._verdicts.popitem(last=False)
+        return self._verdicts[spec.sha256]
 
     def run(self, spec: EpisodeSpec) -> EpisodeResult:
         if hashlib.sha256(spec.source.encode()).hexdigest() != spec.sha256:
             raise IntegrityError("program source does not match its recorded sha256")
+        self._settle()  # the previous episode's video, if nobody stored it, is dropped with its states
         started = time.monotonic()
-        backend = make_backend(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
-                               scene=spec.scene)
+        key = world_key(spec.backend, spec.env_name, spec.scene, spec.cameras)
+        backend, warm = self.worlds.take(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon,
+                                         cameras=spec.cameras, scene=spec.scene)
         session = ApiSession(backend, spec.budgets,
                              Perception(spec.objects, oracle=backend.descriptor.oracle_perception))
-        session.setup_seconds = time.monotonic() - started  # building the world
+        session.setup_seconds = time.monotonic() - started  # building (or resetting) the world
         recorder = None
         try:
             if self.media is not None:
                 recorder = video.Recorder(backend)
                 session.on_capture = recorder.on_capture
-            verdict = static_check.check(spec.source)
+            verdict = self._verdict(spec)
             initial_state = self._initial_state(backend)  # a rig's: every camera's frame and the arms, before the program
             if not verdict.ok:  # checked at submission too; a refused program never runs
                 exit_reason, error, output = "refused", "; ".join(map(str, verdict.violations)), ""
@@ -104,12 +153,16 @@ class EpisodeRunner:
             if recorder is not None:
                 recorder.finish()
             environment = {"versions": backend.versions(), "jail": self.zygote.profile,
-                           "video_camera": backend.descriptor.scene_camera if recorder is not None else None}
+                           "video_camera": backend.descriptor.scene_camera if recorder is not None else None,
+                           "world": "reset" if warm else "built"}
             if initial_state is not None:
                 environment["initial_state"] = initial_state
-        finally:
-            backend.close()
-        video_sha256 = recorder.store(self.media, session.trace) if recorder is not None else None
+        except BaseException:
+            self.worlds.give_back(backend, key, reusable=False)
+            raise
+        self._last = (backend, key, recorder)
+        if recorder is not None:
+            recorder.store_captures(self.media, session.trace)
         wall = time.monotonic() - started
         timing = {"setup": session.setup_seconds, "physics": backend.physics_seconds,
                   "rendering": session.rendering_seconds, "program": session.program_seconds,
@@ -120,7 +173,6 @@ class EpisodeRunner:
             sim_time=round(backend.sim_time, 6), wall_time=round(wall, 4),
             calls=session.counts(), error=error[:MAX_ERROR_CHARS] if error else None, output=output,
             trace=session.trace, environment=environment, timing={k: round(v, 4) for k, v in timing.items()},
-            video=video_sha256,
         )
 
     def _initial_state(self, backend) -> dict | None:

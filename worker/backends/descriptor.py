@@ -31,10 +31,22 @@ class Descriptor:
     oracle_perception: bool = True  # sam3/ground may read the renderer's segmentation (False: a model server only)
     needs_env: str | None = None  # a worker declares this backend only where this variable is set (a rig's config)
     judge: str = "predicate"  # "human": no predicate here, a person judges (an episode's success stays None)
+    # act() takes per arm an absolute tool pose in robot0's base frame and a grip command (robosuite's
+    # family), which a file's controller commands are converted to (worker/distill/actions.py); False: act()
+    # takes the simulator's one action space, as files store it (Meta-World)
+    act_poses: bool = False
+    # the arm controller (robosuite's controller_configs form) whose commands our own demonstrator records
+    demo_controller: dict | None = None
+    # "module:function": env_name -> the task file a foreign demonstration file names for it (LIBERO's
+    # BDDL file, where its files' env_name is a scene class's), which an upload is checked against
+    task_file: str | None = None
 
     def declared_here(self, environ) -> bool:
         """Whether a worker with this environment offers the backend (importable is not enough for a rig)."""
         return self.needs_env is None or bool(environ.get(self.needs_env))
+
+    def task_file_of(self, env_name: str) -> str | None:
+        return _load(self.task_file)(env_name) if self.task_file else None
 
     def backend_class(self):
         return _load(self.implementation)
