@@ -287,3 +287,42 @@ def test_packs_build_refuses_a_file_recorded_for_another_task(lift):
     other = subprocess.run([sys.executable, "-m", "server.cli.main", "packs", "build", str(lift["files"]["robomimic"]),
                             "--task", "rs.stack", "--json"], capture_output=True, text=True, timeout=300)
     assert other.returncode != 0 and "records environment 'Lift', but the task is 'Stack'" in other.stderr
+
+
+@pytest.mark.slow
+def test_both_arms_of_the_handover_replay_through_act(tmp_path):
+    """TwoArmHandover: both arms' recorded world-frame commands, as act() poses in robot0's base frame
+    (robot1's too), drive both hands along their demonstrated paths."""
+    from worker.backends.robosuite import RobosuiteBackend
+    from worker.demos import hdf5
+    from worker.demos.record import DEMO_SEEDS_FROM
+    from worker.demos.robosuite_scripted import demonstrate
+
+    task = task_by_id("rs.two-arm-handover")
+    episode = demonstrate(task.env_name, DEMO_SEEDS_FROM, cameras=[], max_steps=task.horizon)
+    assert episode.success
+    path = tmp_path / "handover.hdf5"
+    hdf5.write(path, backend="robosuite", env_name=task.env_name, env_kwargs={}, instruction="x", episodes=[episode])
+    demo_file = read(path)
+    demo = demo_file.demos[0]
+    renderer = StateRenderer("robosuite", task.env_name, cameras=["robot0_eye_in_hand"], size=32)
+    try:
+        pack = build(demo_file, demo, intent="x", renderer=renderer)
+    finally:
+        renderer.close()
+    actions = np.load(io.BytesIO(pack.files["actions.npy"]))
+    assert actions.shape[1] == 14
+    state_path = json.loads(pack.files["state_path.json"])
+    backend = RobosuiteBackend(task.env_name, DEMO_SEEDS_FROM, horizon=demo.length + 5, cameras=[], scene={})
+    try:
+        reached = [[backend.eef(i)["pos"] for i in range(2)]]
+        for row in actions[:-1]:
+            backend.act(row.tolist())
+            reached.append([backend.eef(i)["pos"] for i in range(2)])
+    finally:
+        backend.close()
+    reached = np.array(reached)[state_path["t"]]
+    for i, arm in enumerate(("robot0", "robot1")):
+        error = np.linalg.norm(reached[:, i] - np.array(state_path["arms"][arm]["eef_pos"]), axis=1).max()
+        print(f"handover {arm} replay path error: {1000 * error:.3f} mm")
+        assert error < REPLAY_TOLERANCE_M
