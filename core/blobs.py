@@ -42,3 +42,12 @@ class BlobStore:
 # What workers store with each episode's result (worker/video.py writes them under these names).
 FRAMES, FRAME_SUFFIX = "frames", ".jpg"
 VIDEOS, VIDEO_SUFFIX, VIDEO_MEDIA_TYPE = "videos", ".webm", "video/webm"
+# A task's start frame per axis (rendered by a worker's start_frames job, served by the dashboard), by name:
+# <data_dir>/start-frames/<task>.<axis>.<spec key>.png
+START_FRAMES = "start-frames"
+
+
+def start_frame_path(root: Path, name: str) -> Path:
+    if not name or "/" in name or name.startswith(".") or not name.endswith(".png"):
+        raise ValueError(f"bad start-frame name {name!r}")
+    return Path(root) / START_FRAMES / name

@@ -8,8 +8,8 @@ file that is not a usable demonstration file): then at once, with the reason, an
 
 from __future__ import annotations
 
-from collections.abc import Collection
-from dataclasses import dataclass
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field
 from datetime import timedelta
 
 from sqlalchemy import or_, select, update
@@ -30,6 +30,7 @@ class Claimed:
     created_by_key_id: int | None
     cell_id: str | None
     task_id: str | None
+    worker: dict = field(default_factory=dict)  # who ran it and what it declared: recorded with the result
 
 
 def enqueue(session: Session, kind: str, payload: dict, *, requires: str | None = None, key_id: int | None = None,
@@ -47,7 +48,8 @@ def enqueue(session: Session, kind: str, payload: dict, *, requires: str | None 
 def claim_job(factory: sessionmaker[Session], owner: str, lease_seconds: float,
               backends: Collection[str] | None = None, kinds: Collection[str] | None = None) -> Claimed | None:
     """Lease the oldest queued job this worker can run: with `backends`, one that requires none or one
-    of them; with `kinds`, only of those kinds."""
+    of them; with `kinds`, only of those kinds. `backends` may map each name to the versions of what
+    changes its results (a worker's declared capabilities): they are recorded with the job's result."""
     now = utcnow()
     with transaction(factory) as session:
         runnable = select(Job.id).where(Job.state == JobState.QUEUED)
@@ -69,7 +71,13 @@ def claim_job(factory: sessionmaker[Session], owner: str, lease_seconds: float,
         session.refresh(job)
         return Claimed(id=job.id, kind=job.kind, attempt=row.attempt, owner=owner, requires=job.requires,
                        payload=dict(job.payload or {}), created_by_key_id=job.created_by_key_id,
-                       cell_id=job.cell_id, task_id=job.task_id)
+                       cell_id=job.cell_id, task_id=job.task_id, worker=_declared(owner, backends))
+
+
+def _declared(owner: str, backends: Collection[str] | None) -> dict:
+    if isinstance(backends, Mapping):
+        return {"name": owner, "backends": {name: dict(versions) for name, versions in backends.items()}}
+    return {"name": owner, "backends": sorted(backends) if backends is not None else None}
 
 
 def _held(job: Claimed):
@@ -100,7 +108,7 @@ def record_job_result(factory_or_session, job: Claimed, result: dict) -> bool:
 
 def _record(session: Session, job: Claimed, result: dict) -> bool:
     return session.execute(update(Job).where(*_held(job)).values(
-        state=JobState.DONE, result=result, error=None, lease_owner=None, lease_expires_at=None,
+        state=JobState.DONE, result={**result, "worker": job.worker}, error=None, lease_owner=None, lease_expires_at=None,
         finished_at=utcnow())).rowcount == 1
 
 

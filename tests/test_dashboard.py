@@ -11,8 +11,10 @@ from datetime import datetime, timezone
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from core.models.agents import AgentSession
+from core.models.jobs import Job
 from core.models.auth import ApiKey
 from core.blobs import BlobStore
 from core.database import transaction
@@ -340,7 +342,18 @@ def test_a_pack_page_shows_keyframes_events_plots_and_strips_in_scope(client, ke
     assert pack["sha256"][:16] in client.get(f"/cells/{PACK_CELL}", headers=cookie(keys["admin"])).text
 
 
-def test_start_frames_are_rendered_once_per_task_and_axis_within_scope(client, keys, settings):
+def test_start_frames_are_rendered_once_per_task_and_axis_by_a_worker_within_scope(client, keys, settings, run_jobs,
+                                                                                  sessions):
+    first = client.get("/tasks/mw.pick-place/axes/pos/start.png", headers=cookie(keys["admin"]))
+    assert first.status_code == 202 and first.headers["content-type"].startswith("image/svg+xml")  # a placeholder
+    again = client.get("/tasks/mw.pick-place/axes/stock/start.png", headers=cookie(keys["admin"]))
+    assert again.status_code == 202
+    assert run_jobs() == 1  # one start_frames job for the task, whichever axis asked, rendered in a worker
+    with sessions() as session:
+        job = session.scalars(select(Job).where(Job.kind == "start_frames")).one()
+        assert job.state == "done" and job.result["worker"]["name"] == "test-worker"  # who rendered them
+    shown = client.get(f"/api/v1/jobs/{job.id}", headers=auth(keys["admin"])).json()
+    assert shown["result"]["rendered"] and shown["worker"]["name"] == "test-worker"
     png = client.get("/tasks/mw.pick-place/axes/pos/start.png", headers=cookie(keys["admin"]))
     assert png.status_code == 200 and png.content[:4] == b"\x89PNG"
     import cv2

@@ -7,8 +7,11 @@ from collections import defaultdict
 from fastapi import APIRouter, Request
 from fastapi.responses import FileResponse, Response
 
+from core.database import transaction
+from core.models.jobs import JobState
 from server.catalog import service as catalog
 from server.errors import NotFound
+from server.jobs import service as job_service
 from web import startframes
 from web.access import page, signed_in
 from web.common import cells_table
@@ -78,16 +81,25 @@ def task_page(task_id: str, request: Request):
 @router.get("/tasks/{task_id}/axes/{axis}/start.png")
 @page
 def start_frame(task_id: str, axis: str, request: Request):
+    """The cached PNG; else a placeholder (202) while a worker renders the task's frames, or why it could not."""
+    data_dir = request.app.state.settings.data_dir
     with signed_in(request) as (session, principal):
         task = catalog.get_task(session, task_id, principal)
         specs = startframes.axes(task, catalog.list_cells(session, principal))
         if axis not in specs:
             raise NotFound(f"task {task_id!r} has no axis {axis!r}")
-    try:
-        path = startframes.start_frame(request.app.state.settings.data_dir, task_id, axis, specs)
-    except startframes.RenderFailed as exc:
-        return Response(str(exc), status_code=503, media_type="text/plain")
-    return FileResponse(path, media_type="image/png", headers={"Cache-Control": "private, max-age=86400"})
+    path = startframes.cached(data_dir, task_id, axis, specs[axis])
+    if path is not None:
+        return FileResponse(path, media_type="image/png", headers={"Cache-Control": "private, max-age=86400"})
+    with transaction(request.app.state.sessions) as session:  # committed before the response
+        job = job_service.request_start_frames(session, task_id, specs[axis].backend,
+                                               startframes.missing(data_dir, task_id, specs))
+        failed, error = job.state == JobState.FAILED, job.error
+    if failed:
+        return Response(f"the start frames of {task_id} could not be rendered: {(error or '')[-500:]}",
+                        status_code=503, media_type="text/plain")
+    return Response(startframes.PLACEHOLDER, status_code=202, media_type="image/svg+xml",
+                    headers={"Cache-Control": "no-store", "Retry-After": "5"})
 
 
 

@@ -1,28 +1,21 @@
-"""A task's start frame per axis: the scene camera's view of the first development seed, rendered on
-demand by the task's own backend in a separate process (`python -m worker.video start-frames`, so no
-simulator or GL context lives in the server) and cached as a PNG under the data directory."""
+"""A task's start frame per axis: the scene camera's view of the first development seed. A worker with
+the task's backend renders them (a start_frames job, worker/start_frames.py), so no simulator or GL
+context lives in the server, and they are cached as PNGs under the data directory; until a task's are
+there, the dashboard shows a placeholder and queues the job (once per task while one is pending)."""
 
 from __future__ import annotations
 
 import hashlib
 import json
-import os
-import subprocess
-import sys
-import threading
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from core.blobs import start_frame_path
 from core.models.catalog import Cell, Task
 
-ROOT = Path(__file__).resolve().parent.parent
-CACHE = "start-frames"
-RENDER_TIMEOUT_SECONDS = 240
-_lock = threading.Lock()  # one render at a time: it is CPU-heavy, and a second asker finds the first's file
-
-
-class RenderFailed(Exception):
-    pass
+PLACEHOLDER = ('<svg xmlns="http://www.w3.org/2000/svg" width="256" height="256" viewBox="0 0 256 256">'
+               '<rect width="256" height="256" fill="#eef0f3"/><text x="128" y="132" font-family="sans-serif" '
+               'font-size="15" fill="#69707a" text-anchor="middle">rendering in a worker…</text></svg>')
 
 
 @dataclass(frozen=True)
@@ -49,27 +42,16 @@ def axes(task: Task, cells: list[Cell]) -> dict[str, FrameSpec]:
     return out
 
 
-def path_for(data_dir: Path, task_id: str, axis: str, spec: FrameSpec) -> Path:
-    return Path(data_dir) / CACHE / f"{task_id}.{axis}.{spec.key()}.png"
+def name_of(task_id: str, axis: str, spec: FrameSpec) -> str:
+    return f"{task_id}.{axis}.{spec.key()}.png"
 
 
-def start_frame(data_dir: Path, task_id: str, wanted: str, specs: dict[str, FrameSpec]) -> Path:
-    """The cached PNG of one axis, rendering it (and the task's other missing axes) if need be."""
-    target = path_for(data_dir, task_id, wanted, specs[wanted])
-    if target.exists():
-        return target
-    with _lock:
-        if target.exists():
-            return target
-        requests = [{**asdict(spec), "out": str(path_for(data_dir, task_id, axis, spec))}
-                    for axis, spec in specs.items() if not path_for(data_dir, task_id, axis, spec).exists()]
-        environment = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
-        try:
-            done = subprocess.run([sys.executable, "-m", "worker.video", "start-frames"], input=json.dumps(requests),
-                                  capture_output=True, text=True, timeout=RENDER_TIMEOUT_SECONDS, cwd=ROOT,
-                                  env=environment)
-        except subprocess.TimeoutExpired:
-            raise RenderFailed(f"rendering the start frames of {task_id} took over {RENDER_TIMEOUT_SECONDS} s") from None
-    if not target.exists():
-        raise RenderFailed(f"could not render the start frame of {task_id} ({wanted}): {done.stderr.strip()[-500:]}")
-    return target
+def cached(data_dir: Path, task_id: str, axis: str, spec: FrameSpec) -> Path | None:
+    path = start_frame_path(data_dir, name_of(task_id, axis, spec))
+    return path if path.exists() else None
+
+
+def missing(data_dir: Path, task_id: str, specs: dict[str, FrameSpec]) -> list[dict]:
+    """What a start_frames job renders for this task: every axis whose frame is not cached yet."""
+    return [{**asdict(spec), "name": name_of(task_id, axis, spec)} for axis, spec in specs.items()
+            if cached(data_dir, task_id, axis, spec) is None]

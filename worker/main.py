@@ -187,7 +187,7 @@ class WorkerLoop:
         return True
 
     def execute_job(self, work: jobs.Claimed) -> None:
-        from worker import analysis, ingest
+        from worker import analysis, ingest, start_frames
 
         log.info("job %s (%s, attempt %s)", work.id, work.kind, work.attempt)
         with LeaseKeeper(self.factory, work, self.settings.lease_seconds, renew=jobs.renew) as lease:
@@ -198,6 +198,8 @@ class WorkerLoop:
                     recorded = ingest.run_record(self.factory, self.blobs, work)
                 elif work.kind == "analysis":
                     recorded = analysis.run_job(self.factory, self.blobs, self.analysis_zygote(), work)
+                elif work.kind == "start_frames":
+                    recorded = start_frames.run_job(self.factory, self.settings.data_dir, work)
                 else:
                     raise ingest.Refused(f"this worker cannot run {work.kind!r} jobs")
             except ingest.Refused as exc:
@@ -239,6 +241,7 @@ class WorkerLoop:
             log.warning("episode %s: lease lost; result of attempt %s discarded", job.episode_id, job.attempt)
             return
         self.hand_over_video(job)
+        self.runner.prepare()  # the next episode's jailed child, forked now rather than on its path
 
     def hand_over_video(self, job: queue.Job) -> None:
         """The episode's video is drawn and encoded in the video process once its result is recorded: off

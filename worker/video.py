@@ -12,16 +12,13 @@ simulator's pose state is copied at those instants (microseconds), and the frame
 copies and encoded after the episode's result is recorded (the worker then attaches the video to it).
 ENCORE_EPISODE_MEDIA=false turns recording off.
 
-Also `python -m worker.video start-frames` (a JSON list on stdin), which the dashboard runs to render
-a task's start frame per axis out of its own process.
+Also a task's start frame (`start_frame`), which a worker renders for the dashboard (worker/start_frames.py).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
-import sys
 import tempfile
 import time
 import weakref
@@ -227,32 +224,3 @@ def start_frame(backend_name: str, env_name: str, seed: int, *, scene: dict, cam
         return encode_png(upright(backend, rig.rgb(backend.descriptor.scene_camera)))
     finally:
         backend.close()
-
-
-def _start_frames_main() -> int:
-    """Render the start frames a JSON list on stdin asks for ({backend, env_name, seed, scene, cameras,
-    horizon, out}), each written atomically to its `out`."""
-    import warnings
-
-    warnings.filterwarnings("ignore")
-    failures = 0
-    for item in json.load(sys.stdin):
-        try:
-            data = start_frame(item["backend"], item["env_name"], int(item["seed"]), scene=item.get("scene") or {},
-                               cameras=list(item["cameras"]), horizon=int(item["horizon"]))
-        except Exception as exc:
-            print(f"{item.get('out')}: {type(exc).__name__}: {exc}", file=sys.stderr)
-            failures += 1
-            continue
-        out = Path(item["out"])
-        out.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=out.parent, delete=False, suffix=".tmp") as tmp:
-            tmp.write(data)
-        os.replace(tmp.name, out)
-    return 1 if failures else 0
-
-
-if __name__ == "__main__":
-    if sys.argv[1:] != ["start-frames"]:
-        sys.exit("usage: python -m worker.video start-frames < requests.json")
-    sys.exit(_start_frames_main())

@@ -22,8 +22,9 @@ class JobKind:
     INGEST = "ingest"  # an uploaded demonstration file -> demonstrations -> packs
     ANALYSIS = "analysis"  # an agent's analysis code on its cell's packs
     RECORD = "record"  # a built-in task's scripted demonstrations recorded, then ingested (a fresh deployment's)
+    START_FRAMES = "start_frames"  # a task's start frame per axis, rendered for the dashboard
 
-    ALL = (INGEST, ANALYSIS, RECORD)
+    ALL = (INGEST, ANALYSIS, RECORD, START_FRAMES)
 
 
 class Job(Base):
