@@ -284,9 +284,10 @@ def test_packs_build_refuses_a_file_recorded_for_another_task(lift):
                            "--task", "mw.pick-place", "--json"], capture_output=True, text=True, timeout=300)
     assert done.returncode != 0 and not done.stdout
     assert "recorded on robosuite, but the task runs on metaworld" in done.stderr
-    other = subprocess.run([sys.executable, "-m", "server.cli.main", "packs", "build", str(lift["files"]["robomimic"]),
-                            "--task", "rs.stack", "--json"], capture_output=True, text=True, timeout=300)
-    assert other.returncode != 0 and "records environment 'Lift', but the task is 'Stack'" in other.stderr
+    from worker.ingest import Refused, read_for_task  # the check itself, as the upload's job makes it
+
+    with pytest.raises(Refused, match="records environment 'Lift', but the task is 'Stack'"):
+        read_for_task(lift["files"]["robomimic"], "robosuite", "Stack")
 
 
 @pytest.mark.slow
