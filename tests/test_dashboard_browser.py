@@ -208,6 +208,10 @@ def test_the_dashboard_in_a_browser(live, tmp_path, pick_place_demos):
             assert "50/50" in page.locator("#sealed").inner_text()
             shots(page, "sealed-released")
             phase("sealed band released")
+            page.goto(f"{url}/tasks/mw.pick-place")  # the workers are free now: the start frames arrive in place
+            wait_for(page, "document.querySelectorAll('img[data-pending]').length === 0", 120)
+            wait_for(page, "[...document.images].every(i => i.complete && i.naturalWidth > 0)", 20)
+            shots(page, "task-start-frames-rendered")
             page.goto(f"{url}/leaderboard")
             assert page.locator("#bars svg rect").count() >= 1 and page.locator("#development svg").count() == 1
             shots(page, "leaderboard")

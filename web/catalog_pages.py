@@ -20,9 +20,11 @@ from web.html import Safe, definition, esc, link, page as html_page, section, ta
 router = APIRouter(include_in_schema=False)
 
 
-def _start_frame_img(task_id: str, axis: str, size: int = 160) -> Safe:
+def _start_frame_img(request: Request, task_id: str, axis: str, spec: startframes.FrameSpec, size: int = 160) -> Safe:
+    """The frame, or a placeholder that the page's script swaps for it once a worker has rendered it."""
     src = f"/tasks/{task_id}/axes/{axis}/start.png"
-    return Safe(f'<figure class="start"><a href="{esc(src)}"><img src="{esc(src)}" width="{size}" height="{size}" '
+    pending = "" if startframes.cached(request.app.state.settings.data_dir, task_id, axis, spec) else " data-pending"
+    return Safe(f'<figure class="start"><a href="{esc(src)}"><img src="{esc(src)}"{pending} width="{size}" height="{size}" '
                 f'loading="lazy" alt="start frame of {esc(task_id)} ({esc(axis)})"></a>'
                 f'<figcaption>{esc(axis)}</figcaption></figure>')
 
@@ -41,7 +43,7 @@ def suites_page(request: Request):
             rows = []
             for task in members:
                 axes = startframes.axes(task, cells)
-                frames = Safe('<div class="frames">' + "".join(_start_frame_img(task.id, a) for a in axes) + "</div>") \
+                frames = Safe('<div class="frames">' + "".join(_start_frame_img(request, task.id, a, spec) for a, spec in axes.items()) + "</div>") \
                     if axes else Safe('<span class="muted">no cell of yours</span>')
                 rows.append([link(f"/tasks/{task.id}", task.id), task.intent, task.horizon,
                              sum(1 for c in cells if c.task_id == task.id), frames])
@@ -66,7 +68,7 @@ def task_page(task_id: str, request: Request):
             figures = []
             for axis, spec in axes.items():
                 intents = sorted({c.intent for c in cells if c.axis == axis})
-                figures.append(Safe(f'<div class="axis">{_start_frame_img(task.id, axis, 256)}'
+                figures.append(Safe(f'<div class="axis">{_start_frame_img(request, task.id, axis, spec, 256)}'
                                     f'<p>{esc(" / ".join(intents))}</p><p class="note">seed {spec.seed}'
                                     f'{esc(", layout " + spec.scene["layout"]) if spec.scene.get("layout") else ""}'
                                     f'{esc(", rewarded " + spec.env_name) if spec.env_name != task.env_name and principal.is_admin else ""}'

@@ -102,6 +102,18 @@
     if (form.dataset && form.dataset.confirm && !window.confirm(form.dataset.confirm)) event.preventDefault();
   });
 
+  // Start frames a worker is still rendering: ask again until the frame is there, then show it.
+  document.querySelectorAll("img[data-pending]").forEach(function (img) {
+    var src = img.getAttribute("src");
+    function poll(delay) {
+      fetch(src, { cache: "no-store", credentials: "same-origin" }).then(function (response) {
+        if (response.status === 202) setTimeout(function () { poll(Math.min(delay * 2, 30000)); }, delay);
+        else if (response.ok) { img.src = src + "?rendered=1"; delete img.dataset.pending; }
+      });
+    }
+    setTimeout(function () { poll(2000); }, 2000);
+  });
+
   document.querySelectorAll("[data-events]").forEach(function (el) {
     el.dataset.events.split(",").forEach(function (url) {
       if (url) listen(url);
