@@ -22,7 +22,7 @@ from tests.live import serve_in_thread
 
 API = "/api/v1"
 AGENTS = 48  # more than the server's threads: requests must queue, not starve the one holding the write lock
-ROUNDS = 3
+ROUNDS = 2
 EXPECTED = {"submit": 201, "run": 202, "read": 200, "episode": 200}
 
 

@@ -6,6 +6,7 @@ import tempfile
 from pathlib import Path
 
 from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from core.packs import UPLOADS
@@ -38,14 +39,16 @@ async def upload_demonstrations(task_id: str, request: Request, session: Session
     checked at once; the rest (reading, distilling each demonstration into packs for the task's cells) is a
     job that a worker with the task's backend runs: poll GET /jobs/{id}."""
     settings = request.app.state.settings
-    get_task(session, task_id)  # a 404 before the body is read
+    # The database work goes to threads: on the event loop, a wait for SQLite's write lock would hold
+    # every other request, the lock holder's among them.
+    await run_in_threadpool(get_task, session, task_id)  # a 404 before the body is read
     upload, sha256 = await _receive(request, settings.data_dir, settings.max_upload_bytes)
     try:
-        job = service.enqueue_ingest(session, principal, task_id, upload.name, sha256)
+        job = await run_in_threadpool(service.enqueue_ingest, session, principal, task_id, upload.name, sha256)
     except BaseException:
         upload.unlink(missing_ok=True)
         raise
-    return job_out(session, _blobs(request), job)
+    return await run_in_threadpool(job_out, session, _blobs(request), job)
 
 
 async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, str]:
