@@ -128,9 +128,18 @@ def test_the_watchdog_stops_a_motion_at_once_and_the_arm_holds(backend):
 
 
 def test_one_episode_at_a_time_per_rig(sim_rig, backend):
-    with pytest.raises(RigBusy, match="one at a time"):
-        RigBackend("cube_handover", 2, horizon=10, cameras=CAMERAS, scene={},
-                   config=rig_config.load(sim_rig.config_path))
+    import dataclasses
+    import threading
+
+    config = dataclasses.replace(rig_config.load(sim_rig.config_path), lock_wait_s=0.5)
+    started = time.monotonic()
+    with pytest.raises(RigBusy, match="one at a time"):  # a second episode waits for the rig, then gives up
+        RigBackend("cube_handover", 2, horizon=10, cameras=CAMERAS, scene={}, config=config)
+    assert time.monotonic() - started >= 0.5
+    threading.Timer(0.3, backend.close).start()  # the first episode ends: the waiting one gets the rig
+    second = RigBackend("cube_handover", 3, horizon=10, cameras=CAMERAS, scene={},
+                        config=dataclasses.replace(config, lock_wait_s=10))
+    second.close()
 
 
 def test_the_initial_state_has_every_cameras_frame_and_both_arms(backend):

@@ -15,7 +15,7 @@ from worker.rig.cameras import CameraUnavailable, SimulatedSource
 from worker.rig.simulator import SIM_RIG
 
 CUBE_TOP = np.array([0.3, -0.1, 0.04])  # SIM_RIG's cube: centre (0.3, -0.1, 0.02), half-size 0.02
-CUP_TOP = np.array([0.35, -0.45, 0.09])
+CUP_TOP = np.array([0.35, -0.6, 0.09])  # SIM_RIG's cup, in front of robot1
 
 
 @pytest.fixture(scope="module")

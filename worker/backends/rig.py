@@ -58,21 +58,33 @@ DESCRIPTOR = Descriptor(
 
 
 class RigBusy(RuntimeError):
-    """Another episode holds the rig (an infrastructure condition: the episode is tried again later)."""
+    """Another episode held the rig for longer than the wait (an infrastructure failure: tried again later)."""
 
 
 class RigLock:
+    """One episode at a time per rig, whichever worker runs it: an exclusive lock on the rig's name. A second
+    worker's episode waits for it (its lease is renewed meanwhile) rather than failing."""
+
+    POLL_SECONDS = 0.2
+
     def __init__(self, config: rig_config.RigConfig):
         self.path = os.path.join(config.lock_dir, f"encore-rig-{config.name}.lock")
+        self.wait_seconds = config.lock_wait_s
         self.fd: int | None = None
 
     def acquire(self) -> "RigLock":
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            raise RigBusy(f"the rig is running another episode ({self.path} is locked): one at a time") from None
+        deadline = time.monotonic() + self.wait_seconds
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    os.close(fd)
+                    raise RigBusy(f"the rig is running another episode ({self.path} stayed locked for "
+                                  f"{self.wait_seconds:.0f} s): one at a time") from None
+                time.sleep(self.POLL_SECONDS)
         self.fd = fd
         return self
 

@@ -75,6 +75,7 @@ class RigConfig:
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     scene: dict = field(default_factory=dict)  # the simulated camera source's objects
     lock_dir: str = "/tmp"  # where the one-episode-at-a-time lock of this rig lives
+    lock_wait_s: float = 900.0  # how long an episode waits for the rig to be free
 
     def camera(self, name: str) -> CameraConfig:
         for camera in self.cameras:
@@ -151,7 +152,8 @@ def parse(document: dict, source: str = "the rig config") -> RigConfig:
     if not 0 < limits.max_jaw_m <= JAW_OPEN_M:
         raise ConfigError(f"{source}: safety.max_jaw_m is within (0, {JAW_OPEN_M}] m")
     return RigConfig(str(document.get("name", "rig")), tuple(arms), tuple(cameras), source_kind, limits,
-                     dict(document.get("scene") or {}), str(document.get("lock_dir", "/tmp")))
+                     dict(document.get("scene") or {}), str(document.get("lock_dir", "/tmp")),
+                     float(document.get("lock_wait_s", 900.0)))
 
 
 def load(path: str | os.PathLike | None = None) -> RigConfig:

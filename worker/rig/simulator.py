@@ -43,7 +43,7 @@ SIM_RIG = {
     "scene": {"size": 256, "fovy_deg": 58.0,
               "objects": [{"name": "cube", "type": "box", "pos": [0.3, -0.1, 0.02], "size": [0.02, 0.02, 0.02],
                            "rgba": [0.85, 0.1, 0.1, 1]},
-                          {"name": "cup", "type": "cylinder", "pos": [0.35, -0.45, 0.045], "size": [0.035, 0.045],
+                          {"name": "cup", "type": "cylinder", "pos": [0.35, -0.6, 0.045], "size": [0.035, 0.045],
                            "rgba": [0.1, 0.3, 0.85, 1]}]},
 }
 

@@ -1,0 +1,60 @@
+"""The rig's cells in the catalog run on the simulated rig: each task's reference program (examples/rig/)
+goes through a real worker's episode runner, jailed, against trossen-arm-sim controllers, with the spec the
+queue would give a rig worker. Skipped, saying why, where the simulated controllers cannot start."""
+
+from __future__ import annotations
+
+import hashlib
+
+import pytest
+
+pytest.importorskip("trossen_arm", reason="the rig extra is not installed (pip install -e '.[rig]')")
+
+from server.catalog import builtin  # noqa: E402
+from tests.conftest import EXAMPLES  # noqa: E402
+from worker.rig import config as rig_config  # noqa: E402
+from worker.rig.simulator import SimulatedRig, SimulatorUnavailable  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sim_rig(tmp_path_factory):
+    try:
+        rig = SimulatedRig(tmp_path_factory.mktemp("rig")).start()
+    except SimulatorUnavailable as exc:
+        pytest.skip(f"the simulated WidowX AI controllers cannot start here: {exc}")
+    yield rig
+    rig.stop()
+
+
+def test_the_rig_suite_is_human_judged_with_a_band_of_ten():
+    cells = [c for c in builtin.cells() if c.task_id.startswith("rig.")]
+    assert {c.task_id for c in cells} == {"rig.cube-handover", "rig.cup-inversion"}
+    assert {c.sealed_band for c in cells} == {(1, 10)} and all(c.axis == "stock" for c in cells)
+    task = builtin.task_by_id("rig.cube-handover")
+    assert task.judge == "human" and builtin.backend_of(task) == "rig" and not task.scripted_demos
+    assert "oracle" not in builtin.task_notes(task) and "model server" in builtin.task_notes(task)
+
+
+@pytest.mark.parametrize("task_id, example", [("rig.cube-handover", "cube_handover.py"),
+                                               ("rig.cup-inversion", "cup_inversion.py")])
+def test_a_reference_program_runs_on_the_simulated_rig(sim_rig, runner, monkeypatch, task_id, example):
+    from worker.episode import EpisodeSpec
+
+    monkeypatch.setenv(rig_config.ENV_VAR, str(sim_rig.config_path))
+    monkeypatch.delenv("ENCORE_PERCEPTION_URL", raising=False)
+    task = builtin.task_by_id(task_id)
+    (cell,) = [c for c in builtin.cells() if c.task_id == task_id and c.arm == "k0"]
+    source = (EXAMPLES / "rig" / example).read_text()
+    assert source.startswith(f"# cell: {cell.id}\n")
+    spec = EpisodeSpec(backend=builtin.backend_of(task), env_name=task.env_name, seed=cell.dev_band[0],
+                       horizon=task.horizon, cameras=task.cameras, source=source,
+                       sha256=hashlib.sha256(source.encode()).hexdigest(), budgets=cell.budgets, scene=cell.scene,
+                       objects=task.objects)
+    result = runner.run(spec)
+    assert result.exit_reason == "returned", (result.error, result.output)
+    assert result.success is None  # a person judges the rig's episodes
+    logged = [t for t in result.trace if t["call"] == "log"]
+    assert any("sam3 unavailable" in t["args"]["message"] for t in logged)
+    motions = [t for t in result.trace if t["call"] in ("move", "grip")]
+    assert len(motions) >= 8 and not any("error" in t for t in motions), motions
+    assert set(result.environment["initial_state"]["frames"]) == set(task.cameras)
