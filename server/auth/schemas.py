@@ -8,7 +8,7 @@ from core.models.auth import ApiKey
 
 
 class KeyIn(BaseModel):
-    role: str = Field(description="admin or agent")
+    role: str = Field(description="admin, agent, or judge (marks the human-judged trials of its cells)")
     cells: list[str] = Field(default_factory=list, description="the cells an agent key may see")
     name: str = ""
 

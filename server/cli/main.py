@@ -563,8 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
     p = keys.add_parser("create", parents=[common, local], help="create a key")
-    p.add_argument("--role", required=True, choices=["admin", "agent"])
-    p.add_argument("--cell", action="append", default=[], help="a cell an agent key may see (repeatable)")
+    p.add_argument("--role", required=True, choices=["admin", "agent", "judge"])
+    p.add_argument("--cell", action="append", default=[],
+                   help="a cell an agent (or a judge) key may see (repeatable)")
     p.add_argument("--name", default="")
     p.add_argument("--offline", action="store_true", help="write to the database directly (for the first admin key)")
     p.set_defaults(func=cmd_keys_create)
