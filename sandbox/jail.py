@@ -80,6 +80,34 @@ def missing_from(profile: list[str], minimum: list[str] | tuple[str, ...]) -> li
     return [layer for layer in minimum if layer not in profile]
 
 
+@dataclass(frozen=True)
+class SealedVerdict:
+    """Whether a jail profile may run sealed episodes: the one rule the worker enforces and doctor and
+    the dashboard report. Met (no layer of the minimum missing), weaker but allowed by the operator, or refused."""
+
+    missing: tuple[str, ...]
+    weaker_allowed: bool
+
+    @property
+    def state(self) -> str:
+        return "met" if not self.missing else "weaker allowed" if self.weaker_allowed else "refused"
+
+    @property
+    def runs_sealed(self) -> bool:
+        return self.state != "refused"
+
+    def sentence(self) -> str:
+        lacks = ", ".join(self.missing)
+        return {"met": "met: sealed evaluation runs here",
+                "weaker allowed": f"lacks {lacks}; allowed by ENCORE_JAIL_ALLOW_WEAKER",
+                "refused": f"lacks {lacks}: sealed evaluation is refused here (ENCORE_JAIL_ALLOW_WEAKER=true accepts "
+                           "a weaker jail)"}[self.state]
+
+
+def sealed_verdict(profile: list[str], minimum: list[str] | tuple[str, ...], allow_weaker: bool) -> SealedVerdict:
+    return SealedVerdict(tuple(missing_from(profile, minimum)), bool(allow_weaker))
+
+
 # --- the probe ------------------------------------------------------------------------------------
 def probe() -> Plan:
     plan = Plan()

@@ -171,9 +171,14 @@ def test_a_killed_zygote_is_replaced(runner):
     assert result.output == "again\n" and runner.zygote.process.pid != first
 
 
-def test_minimum_profiles():
+def test_minimum_profiles_and_the_one_sealed_verdict():
     assert jail.missing_from(["seccomp", "landlock"], ["seccomp", "cgroup"]) == ["cgroup"]
     assert jail.missing_from(list(jail.LAYERS), jail.DEFAULT_MINIMUM) == []
+    assert jail.sealed_verdict(list(jail.LAYERS), jail.DEFAULT_MINIMUM, False).state == "met"
+    weaker = jail.sealed_verdict(["seccomp"], ["seccomp", "cgroup"], True)
+    assert weaker.state == "weaker allowed" and weaker.runs_sealed and "cgroup" in weaker.sentence()
+    refused = jail.sealed_verdict(["seccomp"], ["seccomp", "cgroup"], False)
+    assert refused.state == "refused" and not refused.runs_sealed and "refused" in refused.sentence()
 
 
 def test_doctor_reports_layers_and_the_sealed_minimum():
@@ -183,8 +188,8 @@ def test_doctor_reports_layers_and_the_sealed_minimum():
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout)
     assert {layer["name"] for layer in report["layers"]} == set(jail.LAYERS)
-    assert "seccomp" in report["profile"] and report["missing"] == ["no-such-layer"]
+    assert "seccomp" in report["profile"] and report["missing"] == ["no-such-layer"] and report["verdict"] == "refused"
     assert report["rendering"].startswith("ok") and report["versions"]["mujoco"] == "3.3.0"
     human = subprocess.run([sys.executable, "-m", "server.cli.main", "doctor"], capture_output=True, text=True,
                            timeout=120).stdout
-    assert "landlock" in human and "sealed evaluation will run here" in human
+    assert "landlock" in human and "met: sealed evaluation runs here" in human

@@ -8,7 +8,7 @@ from datetime import datetime, timezone
 
 from fastapi import APIRouter, Request
 
-from sandbox.jail import missing_from
+from sandbox.jail import sealed_verdict
 from server.packs import service as packs
 from server.runs import monitoring
 from server.runs.visibility import released
@@ -16,6 +16,7 @@ from web.access import page, signed_in
 from web.html import Safe, ago, badge, definition, esc, link, page as html_page, section, table, when
 
 router = APIRouter(include_in_schema=False)
+VERDICT_KINDS = {"met": "good", "weaker allowed": "running", "refused": "bad"}
 
 
 @router.get("/workers")
@@ -130,18 +131,12 @@ def jail_page(request: Request):
         settings = request.app.state.settings
         report = jail_report()
         minimum = list(settings.jail_minimum)
-        missing = missing_from(report["profile"], minimum)
-        if not missing:
-            verdict = badge("sealed evaluation runs here", "good")
-        elif settings.jail_allow_weaker:
-            verdict = badge(f"lacks {', '.join(missing)}; allowed by ENCORE_JAIL_ALLOW_WEAKER", "running")
-        else:
-            verdict = badge(f"lacks {', '.join(missing)}: sealed evaluation is refused here", "bad")
+        verdict = sealed_verdict(report["profile"], minimum, settings.jail_allow_weaker)
         body = definition([
             ("profile", " + ".join(report["profile"])),
             ("sealed minimum", ", ".join(minimum) + " (ENCORE_JAIL_MINIMUM)"),
             ("weaker allowed", "yes" if settings.jail_allow_weaker else "no (ENCORE_JAIL_ALLOW_WEAKER)"),
-            ("verdict", verdict),
+            ("verdict", badge(verdict.sentence(), VERDICT_KINDS[verdict.state])),
             ("probed", when(report["probed_at"])),
         ])
         rows = [[layer.get("name"), badge("yes", "good") if layer.get("available") else badge("no", "bad"),
@@ -150,7 +145,7 @@ def jail_page(request: Request):
         body += section("Layers", table(["layer", "available", "sealed minimum", "detail"], rows),
                         note="Applied in a freshly forked child before any program byte runs, in this order.")
         worker_rows = [[w.id, " + ".join((w.info or {}).get("jail") or []) or "-",
-                        ", ".join(missing_from((w.info or {}).get("jail") or [], minimum)) or "none"]
+                        sealed_verdict((w.info or {}).get("jail") or [], minimum, settings.jail_allow_weaker).sentence()]
                        for w, _, _ in monitoring.workers(session)]
-        body += section("What each worker reported", table(["worker", "profile", "missing from the minimum"], worker_rows))
+        body += section("What each worker reported", table(["worker", "profile", "sealed evaluation"], worker_rows))
         return html_page("Jail profile", body, principal, active="/jail")

@@ -16,7 +16,7 @@ from importlib.metadata import version
 from core.blobs import BlobStore
 from core.config import Settings
 from core.database import make_engine, make_sessionmaker
-from sandbox.jail import missing_from
+from sandbox.jail import sealed_verdict
 from core import jobs, queue
 from worker.backends import available
 from worker.episode import EpisodeRunner, EpisodeSpec
@@ -261,11 +261,10 @@ class WorkerLoop:
 
     def jail_refusal(self, job: queue.Job) -> str | None:
         """Why this worker's jail may not run the job, if it may not."""
-        missing = missing_from(self.runner.profile, self.settings.jail_minimum)
-        if job.kind != "sealed" or not missing or self.settings.jail_allow_weaker:
+        verdict = sealed_verdict(self.runner.profile, self.settings.jail_minimum, self.settings.jail_allow_weaker)
+        if job.kind != "sealed" or verdict.runs_sealed:
             return None
-        return (f"sealed evaluation refused: this worker's jail lacks {', '.join(missing)} "
-                f"(set ENCORE_JAIL_ALLOW_WEAKER=true to accept a weaker jail)")
+        return f"sealed evaluation refused: this worker's jail {verdict.sentence()}"
 
     def _reap_now_and_then(self) -> None:
         if time.monotonic() - self._last_reap > min(REAP_EVERY_SECONDS, self.settings.lease_seconds / 2):

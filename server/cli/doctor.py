@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from sandbox.jail import missing_from
+from sandbox.jail import sealed_verdict
 from sandbox.launcher import ZygoteClient
 from core.config import Settings
 
@@ -21,13 +21,16 @@ def diagnose(settings: Settings) -> dict:
     finally:
         analysis.close()
     rendering, versions = _simulators()
+    verdict = sealed_verdict(profile, settings.jail_minimum, settings.jail_allow_weaker)
     return {
         "uid": os.geteuid(),
         "layers": layers,
         "profile": profile,
         "minimum": settings.jail_minimum,
-        "missing": missing_from(profile, settings.jail_minimum),
+        "missing": list(verdict.missing),
         "allow_weaker": settings.jail_allow_weaker,
+        "verdict": verdict.state,  # met | weaker allowed | refused
+        "verdict_text": verdict.sentence(),
         "readable": {
             "programs": "nothing: no file may be opened, and (with mountns) the root is empty",
             "analysis": analysis_readable + ["the cell's packs (the working directory)"],

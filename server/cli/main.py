@@ -71,12 +71,7 @@ def cmd_doctor(args) -> None:
           ["name", "available", "detail"])
     print(f"\nprofile:        {'+'.join(report['profile'])}")
     print(f"sealed minimum: {','.join(report['minimum'])}")
-    if not report["missing"]:
-        print("                met: sealed evaluation will run here")
-    elif report["allow_weaker"]:
-        print(f"                lacks {', '.join(report['missing'])}; allowed by ENCORE_JAIL_ALLOW_WEAKER")
-    else:
-        print(f"                lacks {', '.join(report['missing'])}: sealed evaluation is refused here")
+    print(f"                {report['verdict_text']}")
     readable = report["readable"]
     print(f"\nreadable by a policy program: {readable['programs']}")
     print("readable by analysis code:    " + "\n                              ".join(readable["analysis"]))
