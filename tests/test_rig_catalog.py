@@ -58,3 +58,51 @@ def test_a_reference_program_runs_on_the_simulated_rig(sim_rig, runner, monkeypa
     motions = [t for t in result.trace if t["call"] in ("move", "grip")]
     assert len(motions) >= 8 and not any("error" in t for t in motions), motions
     assert set(result.environment["initial_state"]["frames"]) == set(task.cameras)
+
+
+def test_develop_then_run_a_human_judged_trial_on_the_simulated_rig_through_a_rig_worker(
+        sim_rig, runner, monkeypatch, client, settings, sessions):
+    """The whole path as an operator and a judge meet it: a rig worker (one whose environment names the rig)
+    claims a development episode of the cell, then each confirmed trial, recording its initial state; the
+    judge's verdict releases the band."""
+    from core import queue
+    from core.blobs import FRAMES, FRAME_SUFFIX, BlobStore
+    from core.database import transaction
+    from server.auth.service import create_key
+    from tests.conftest import auth
+    from worker.main import WorkerLoop, capabilities
+
+    monkeypatch.setenv(rig_config.ENV_VAR, str(sim_rig.config_path))
+    cell = "rig.cube-handover.stock.k0"
+    with transaction(sessions) as session:
+        admin, agent, judge = (create_key(session, role, cells)[1]
+                               for role, cells in (("admin", []), ("agent", [cell]), ("judge", [cell])))
+    loop = WorkerLoop(settings, name="rig-worker")
+    monkeypatch.setattr(runner, "media", BlobStore(settings.data_dir))  # the session's zygote, this test's store
+    loop.runner, loop.capabilities = runner, capabilities()
+    assert "rig" in loop.capabilities
+    queue.register_worker(loop.factory, loop.owner, 1, {})
+    source = (EXAMPLES / "rig" / "cube_handover.py").read_text()
+    version = client.post(f"/api/v1/cells/{cell}/versions", json={"source": source}, headers=auth(agent)).json()
+    run = client.post(f"/api/v1/versions/{version['id']}/runs", json={"seeds": [51]}, headers=auth(agent)).json()
+    assert loop.step()
+    episode = client.get(f"/api/v1/runs/{run['id']}/episodes/51", headers=auth(admin)).json()
+    assert episode["exit_reason"] == "returned" and episode["success"] is None, episode["error"]
+    assert client.post(f"/api/v1/versions/{version['id']}/freeze", headers=auth(agent)).status_code == 200
+    sealed = client.post(f"/api/v1/cells/{cell}/seal", headers=auth(admin)).json()
+    assert not loop.step()  # every trial is held until its operator confirms it
+    assert client.post(f"/api/v1/cells/{cell}/trials/1/confirm", headers=auth(judge)).status_code == 200
+    assert loop.step()
+    with sessions() as session:
+        from core.models.runs import Episode
+
+        recorded = session.query(Episode).filter_by(run_id=sealed["id"], seed=1).one()
+        state = recorded.environment["initial_state"]
+        assert recorded.state == "done" and recorded.success is None
+    assert set(state["frames"]) == set(builtin.task_by_id("rig.cube-handover").cameras)
+    store = BlobStore(settings.data_dir)
+    assert all(store.path(FRAMES, frame["frame"], FRAME_SUFFIX).exists() for frame in state["frames"].values())
+    assert set(state["arms"]) == {"robot0", "robot1"} and len(state["arms"]["robot0"]["joints"]) == 6
+    verdict = client.post(f"/api/v1/cells/{cell}/trials/1/judgment", json={"success": True}, headers=auth(judge))
+    assert verdict.status_code == 200 and verdict.json()["judged"] == 1 and verdict.json()["next"] == 2
+    loop.close = lambda: None  # the runner is the test session's
