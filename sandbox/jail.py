@@ -316,8 +316,24 @@ def unshare_pid_namespace() -> None:
 
 
 def _unshare(flags: int) -> None:
+    uid, gid = os.geteuid(), os.getegid()
     if _libc.unshare(flags) != 0:
         raise OSError(ctypes.get_errno(), f"unshare({flags:#x})")
+    if flags & CLONE_NEWUSER:
+        _map_own_ids(uid, gid)
+
+
+def _map_own_ids(uid: int, gid: int) -> None:
+    """Map the worker's uid and gid to themselves in the child's new user namespace. Unmapped, the child
+    is the overflow uid there and can create nothing, not even its filesystem view's mount points
+    (EOVERFLOW: mountns failed in every non-root container). A process that dropped root is not dumpable,
+    so its /proc/self is root's and it cannot write the maps: it goes on unmapped, without mountns."""
+    try:
+        for name, text in (("setgroups", "deny"), ("uid_map", f"{uid} {uid} 1"), ("gid_map", f"{gid} {gid} 1")):
+            with open(f"/proc/self/{name}", "w") as file:
+                file.write(text)
+    except OSError:
+        pass
 
 
 def _prctl(option: int, value: int) -> None:
