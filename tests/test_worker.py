@@ -77,3 +77,22 @@ def test_an_admin_can_accept_a_weaker_jail_explicitly(worker, sessions):
     drain(worker)
     (sealed,) = episodes(sessions, run_id)
     assert sealed.exit_reason == "returned" and "gvisor" not in sealed.environment["jail"]
+
+
+def test_a_worker_declares_and_claims_exactly_the_job_kinds_it_runs(sessions):
+    from core import jobs
+    from core.models.jobs import JobKind
+    from worker.main import JOB_KINDS
+
+    assert set(JOB_KINDS) == set(JobKind.ALL)  # every kind the queue knows has a runner in the worker
+    with transaction(sessions) as session:
+        queued = jobs.enqueue(session, JobKind.START_FRAMES, {"frames": []}, requires="metaworld").id
+    assert jobs.claim_job(sessions, "w-analysis-only", 30, backends={"metaworld": {}}, kinds=["analysis"]) is None
+    claimed = jobs.claim_job(sessions, "w", 30, backends={"metaworld": {"metaworld": "3.1.1"}}, kinds=JOB_KINDS)
+    assert claimed.id == queued
+    assert jobs.record_job_result(sessions, claimed, {"rendered": []})
+    with sessions() as session:
+        from core.models.jobs import Job
+
+        worker = session.get(Job, queued).result["worker"]
+    assert worker == {"name": "w", "backends": {"metaworld": {"metaworld": "3.1.1"}}}

@@ -24,6 +24,7 @@ from worker.video_worker import VideoWorker
 
 log = logging.getLogger("encore.worker")
 REAP_EVERY_SECONDS = 5.0
+JOB_KINDS = ("ingest", "record", "analysis", "start_frames")  # the jobs a worker runs, declared when it registers
 SUPERVISOR_CHECK_SECONDS = 1.0
 STOP_SECONDS = 4.0  # from a stop request to exit, episode handed back (the server gives 6 s, then SIGKILL)
 
@@ -128,8 +129,7 @@ class WorkerLoop:
             os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),
-                              {"jail": self.runner.profile, "backends": self.capabilities,
-                               "jobs": ["ingest", "analysis", "record"]})
+                              {"jail": self.runner.profile, "backends": self.capabilities, "jobs": list(JOB_KINDS)})
         log.info("worker %s ready; backends: %s; jail: %s", self.owner, ", ".join(self.capabilities),
                  "+".join(self.runner.profile))
         try:
@@ -171,7 +171,8 @@ class WorkerLoop:
 
     def step_job(self) -> bool:
         """Claim a job (an ingest only if this worker has the task's backend) and run it."""
-        work = jobs.claim_job(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities)
+        work = jobs.claim_job(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities,
+                              kinds=JOB_KINDS)
         if work is None:
             return False
         self.busy, self.work = True, work
@@ -192,16 +193,15 @@ class WorkerLoop:
         log.info("job %s (%s, attempt %s)", work.id, work.kind, work.attempt)
         with LeaseKeeper(self.factory, work, self.settings.lease_seconds, renew=jobs.renew) as lease:
             try:
-                if work.kind == "ingest":
-                    recorded = ingest.run(self.factory, self.blobs, work)
-                elif work.kind == "record":
-                    recorded = ingest.run_record(self.factory, self.blobs, work)
-                elif work.kind == "analysis":
-                    recorded = analysis.run_job(self.factory, self.blobs, self.analysis_zygote(), work)
-                elif work.kind == "start_frames":
-                    recorded = start_frames.run_job(self.factory, self.settings.data_dir, work)
-                else:
+                runners = {
+                    "ingest": lambda: ingest.run(self.factory, self.blobs, work),
+                    "record": lambda: ingest.run_record(self.factory, self.blobs, work),
+                    "analysis": lambda: analysis.run_job(self.factory, self.blobs, self.analysis_zygote(), work),
+                    "start_frames": lambda: start_frames.run_job(self.factory, self.settings.data_dir, work),
+                }
+                if work.kind not in runners:
                     raise ingest.Refused(f"this worker cannot run {work.kind!r} jobs")
+                recorded = runners[work.kind]()
             except ingest.Refused as exc:
                 jobs.fail(self.factory, work, str(exc))
                 log.warning("job %s refused: %s", work.id, exc)
