@@ -142,7 +142,7 @@ def who(principal: Principal) -> str:
     if principal.is_admin:
         return f"admin key #{principal.key_id}"
     cells = len(principal.cell_ids)
-    return f"agent key #{principal.key_id} ({cells} cell{'s' if cells != 1 else ''})"
+    return f"{principal.role} key #{principal.key_id} ({cells} cell{'s' if cells != 1 else ''})"
 
 
 def page(title: str, body, principal: Principal | None = None, *, status: int = 200, active: str = "",

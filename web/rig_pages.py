@@ -44,7 +44,11 @@ def band_page(cell_id: str, request: Request):
 
 def _next(cell_id: str, out) -> Safe:
     if out.under_way is not None:
-        return Safe(f"<p>Trial {out.under_way} is under way: it runs on the rig, then the judge marks it.</p>")
+        trial = next(t for t in out.trials if t.number == out.under_way)
+        if _runs_done(trial):
+            return Safe(f"<p>Trial {trial.number} has run: the judge marks it, then the next scene is arranged.</p>")
+        return Safe(f"<p>Trial {trial.number} is under way ({esc(trial.episode_state)}): it runs on the rig, then "
+                    "the judge marks it.</p>")
     if out.next is None:
         return Safe("<p>Every trial has run.</p>")
     return Safe(f"<p>Arrange the scene for trial {out.next} (vary the initial state), then confirm. The harness "
@@ -58,8 +62,8 @@ def _runs_done(trial) -> bool:
 
 
 def _judge_form(cell_id: str, trial) -> Safe:
-    fields = Safe('<label><input type="radio" name="success" value="true" required> success</label> '
-                  '<label><input type="radio" name="success" value="false"> failure</label> '
+    fields = Safe('<select name="success" required><option value="">verdict...</option>'
+                  '<option value="true">success</option><option value="false">failure</option></select> '
                   '<input type="text" name="note" maxlength="2000" placeholder="note (optional)">')
     return form(f"/cells/{cell_id}/trials/{trial.number}/judgment", fields, "judge", cls="inline")
 
