@@ -65,6 +65,7 @@ def serve(host: str, scene: str | None) -> None:
                                                           "simulated fault: joint 2 overheated"))
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGUSR1})  # a parent may have blocked them
     print(READY, flush=True)
     try:
         while not stopping:
@@ -151,10 +152,12 @@ def main() -> None:
         return
     if not args.rig:
         parser.error("give --host or --rig")
+    stopping = {signal.SIGINT, signal.SIGTERM}
     rig = SimulatedRig(args.rig).start()
+    signal.pthread_sigmask(signal.SIG_BLOCK, stopping)  # taken by sigwait below, so the servers are stopped too
     print(f"simulated rig up; export ENCORE_RIG_CONFIG={rig.config_path}", flush=True)
     try:
-        signal.sigwait({signal.SIGINT, signal.SIGTERM})
+        signal.sigwait(stopping)
     finally:
         rig.stop()
 
