@@ -86,7 +86,12 @@ def test_oracle_phrase_matching():
     assert oracle._phrases("the Drawer Handle") == ["drawer handle"]  # the exact phrase alone
     assert oracle._phrases("handle") == ["drawer handle"]
     assert oracle._phrases("the drawer's front") == ["drawer"]
-    assert oracle._phrases("drawer handle bar") == ["drawer handle", "drawer"]  # most specific first
+    assert oracle._phrases("the wooden drawer handle") == ["drawer handle"]  # its head noun, qualified
+    assert oracle._phrases("drawer") == ["drawer"]
+    # A compound with another head names another thing: not the drawer, nor its handle.
+    assert oracle._phrases("drawer lock") == [] and oracle._phrases("drawer handle bar") == []
+    both = OraclePerception({"red cube": [], "green cube": [], "cube stand": []})
+    assert both._phrases("cube") == ["green cube", "red cube"]  # every phrase containing it, by specificity
     with pytest.raises(PerceptionUnavailable):
         oracle.answer({}, "what?")
 

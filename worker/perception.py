@@ -47,6 +47,14 @@ def _normalize(text: str) -> str:
     return " ".join(ARTICLES.sub(" ", text.lower()).split())
 
 
+def _names(query: str, phrase: str) -> bool:
+    """Whether a normalized prompt names a normalized phrase (OraclePerception._phrases says how)."""
+    words, own = query.split(), phrase.split()
+    if own[-len(words):] == words or words[-len(own):] == own:  # the same head noun, either more qualified
+        return True
+    return any(words[i:i + len(own)] == own[:-1] + [own[-1] + "'s"] for i in range(len(words) - len(own) + 1))
+
+
 class OraclePerception:
     """Masks and boxes from the renderer's segmentation, by the task's object aliases."""
 
@@ -54,12 +62,15 @@ class OraclePerception:
         self.objects = {_normalize(phrase): names for phrase, names in objects.items()}
 
     def _phrases(self, query: str) -> list[str]:
-        """The scene's phrases a prompt names: the exact one alone if there is one, otherwise every
-        phrase within the prompt or containing it, the most specific (longest) first."""
+        """The scene's phrases a prompt names: the exact one alone if there is one, otherwise every phrase
+        the prompt names, the most specific (longest) first. A prompt names a phrase with the same head noun (the last word),
+        one of them qualifying it further ("handle": "drawer handle"; "the red puck": "puck"), or one
+        before a possessive ("the drawer's front": "drawer"). A compound whose head is another noun names
+        nothing here: "door lock" is a lock, not the door; "cube" is not the "cube stand"."""
         wanted = _normalize(query)
         if wanted in self.objects:
             return [wanted]
-        return sorted((p for p in self.objects if p in wanted or wanted in p), key=lambda p: (-len(p), p))
+        return sorted((p for p in self.objects if _names(wanted, p)), key=lambda p: (-len(p), p))
 
     def masks(self, frame: dict, query: str) -> list[dict]:
         found = []

@@ -8,6 +8,7 @@ from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
+from worker.backends.motion import Progress
 from worker.backends.descriptor import Descriptor
 
 DESCRIPTOR = Descriptor(
@@ -30,8 +31,6 @@ CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper"
 
 MOVE_TOLERANCE_M = 0.003
 MOVE_MAX_STEPS = 150
-STALL_STEPS = 10  # a move ends early when the error has not shrunk by STALL_GAIN_M in this many steps
-STALL_GAIN_M = 0.0005
 GRIP_MAX_STEPS = 30
 GRIP_TOLERANCE_M = 0.002
 # The weld that drags the hand after the mocap body sags a few mm under gravity; an integral term
@@ -121,17 +120,11 @@ class MetaWorldBackend(Backend):
         if R is not None and not np.allclose(np.asarray(R), self.tool_rotation(), atol=ROTATION_TOLERANCE):
             raise ValueError("Meta-World's Sawyer wrist is fixed: pass R=None (or the current tool_rotation())")
         target = np.asarray(xyz, dtype=float)
-        best, since_best = np.inf, 0
+        progress = Progress()
         for _ in range(MOVE_MAX_STEPS):
             error = float(np.linalg.norm(target - self.env.tcp_center))
-            if error < MOVE_TOLERANCE_M:
+            if error < MOVE_TOLERANCE_M or progress.stalled(error):
                 break
-            if error < best - STALL_GAIN_M:
-                best, since_best = error, 0
-            else:
-                since_best += 1
-                if since_best >= STALL_STEPS:
-                    break
             if error < SAG_WINDOW_M:
                 self._sag = np.clip(self._sag + SAG_GAIN * (target - self.env.tcp_center), -SAG_WINDOW_M, SAG_WINDOW_M)
             # The hand follows the mocap body; the tool point sits at the hand's current offset.

@@ -2,8 +2,48 @@
 
 from __future__ import annotations
 
+import math
+from collections import deque
+
 import numpy as np
 from scipy.spatial.transform import Rotation
+
+# A move stops as soon as it stops making progress (blocked, or the target out of reach: from there it
+# would only creep or sway): when over the last STALL_STEPS control steps its best distance to the target
+# shrank by less than STALL_GAIN_M and its best angle to the target rotation by less than STALL_GAIN_RAD.
+# The last millimetres come slowly (a weld's sag is learnt, a servo settles): within SETTLE_M of the
+# target the window is SETTLE_STEPS and the gain SETTLE_SHARE of the distance. An arm on its way moves
+# 5-50 mm a step.
+STALL_STEPS = 5
+STALL_GAIN_M = 0.001
+STALL_GAIN_RAD = math.radians(1.0)
+SETTLE_M = 0.01
+SETTLE_STEPS = 10
+SETTLE_SHARE = 0.05
+PROGRESS_RULE = (f"move() stops at the target (within its tolerance), or as soon as it stops making progress: "
+                 f"when over the last {STALL_STEPS} control steps its best distance to the target shrank by "
+                 f"less than {STALL_GAIN_M * 1000:g} mm (within {SETTLE_M * 1000:g} mm of it: over the last "
+                 f"{SETTLE_STEPS} steps, by less than {SETTLE_SHARE:.0%} of the distance) and its best angle to R "
+                 f"by less than {math.degrees(STALL_GAIN_RAD):g} degree. It returns the distance left (m).")
+
+
+class Progress:
+    """Whether a move is still getting closer (PROGRESS_RULE): fed each step's distance (and angle) to the target."""
+
+    def __init__(self):
+        self.best = (math.inf, math.inf)
+        self.history: deque[tuple[float, float]] = deque(maxlen=max(STALL_STEPS, SETTLE_STEPS) + 1)
+
+    def stalled(self, distance: float, angle: float = 0.0) -> bool:
+        self.best = (min(self.best[0], distance), min(self.best[1], angle))
+        self.history.append(self.best)
+        settling = self.best[0] < SETTLE_M
+        steps = SETTLE_STEPS if settling else STALL_STEPS
+        if len(self.history) <= steps:
+            return False
+        then = self.history[-steps - 1]
+        gain_m = SETTLE_SHARE * self.best[0] if settling else STALL_GAIN_M
+        return then[0] - self.best[0] < gain_m and then[1] - self.best[1] < STALL_GAIN_RAD
 
 
 def target_point(xyz) -> np.ndarray:

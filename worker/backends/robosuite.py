@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
 from worker.backends.descriptor import Descriptor
-from worker.backends.motion import angle_between, clip_norm, step_toward, target_point, turn_toward
+from worker.backends.motion import Progress, angle_between, clip_norm, step_toward, target_point, turn_toward
 
 
 class _QuietRobosuite(logging.Filter):
@@ -105,13 +105,7 @@ MIN_SPEED_M = 0.002
 RAMP_GAIN = 0.3
 MAX_TURN_RAD = 0.08  # per control step (1.6 rad/s): faster turns saturate the wrist torques
 MAX_LEAD_M = 0.08  # the command stays this close to the hand: a blocked hand pushes with bounded force
-# A move ends early (a stall: blocked, or out of reach) when in STALL_STEPS steps neither error has
-# shrunk by its STALL_GAIN and the hand has travelled less than STALL_PATH_M (it sways slowly while
-# it settles, which is no stall).
-STALL_STEPS = 10
-STALL_GAIN_M = 0.0005
-STALL_GAIN_RAD = math.radians(0.5)
-STALL_PATH_M = 0.002
+# A move ends early once it stops making progress (blocked, or out of reach): motion.PROGRESS_RULE.
 GRIP_MAX_STEPS = 30
 GRIP_TOLERANCE_M = 0.001
 GRIP_SETTLED_M = 1e-4  # per step, for GRIP_SETTLED_STEPS steps: closed on something or at the end
@@ -320,19 +314,13 @@ class RobosuiteBackend(Backend):
         goal_pos = self._to_world(target_point(xyz))[0]
         goal_rot = self._hold[i][1] if R is None else self._to_world(np.zeros(3), R)[1]
         cmd_pos, cmd_rot = self._world_pose(i)[0], self._hold[i][1]
-        best_pos = best_ang = np.inf
-        since_best, path = 0, []
+        progress = Progress()
         for _ in range(MOVE_MAX_STEPS):
             pos, rot = self._world_pose(i)
             pos_err, ang_err = float(np.linalg.norm(goal_pos - pos)), angle_between(goal_rot, rot)
             if pos_err < MOVE_TOLERANCE_M and (R is None or ang_err < ROTATION_TOLERANCE_RAD):
                 break
-            path = (path + [pos])[-(STALL_STEPS + 1):]
-            if pos_err < best_pos - STALL_GAIN_M or ang_err < best_ang - STALL_GAIN_RAD:
-                best_pos, best_ang, since_best = min(pos_err, best_pos), min(ang_err, best_ang), 0
-            else:
-                since_best += 1
-            if since_best >= STALL_STEPS and np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)) < STALL_PATH_M:
+            if progress.stalled(pos_err, ang_err if R is not None else 0.0):
                 break
             remaining = float(np.linalg.norm(goal_pos - cmd_pos))
             cmd_pos = step_toward(cmd_pos, goal_pos, min(MAX_SPEED_M, max(RAMP_GAIN * remaining, MIN_SPEED_M)))
