@@ -85,7 +85,7 @@ CASES = [  # (label, cell, program)
     ("libero", "lp.object.0.stock.k0", EXAMPLES / "libero" / "libero_object_alphabet_soup.py"),
 ]
 MODES = ("direct", "stack, video off", "stack, video on")
-PARTS = ("setup", "physics", "rendering", "serving", "program", "video", "hand-over", "harness", "queue",
+PARTS = ("setup", "physics", "rendering", "serving", "program", "video", "harness", "queue", "after",
          "video proc")
 
 
@@ -149,10 +149,11 @@ def direct_episode(worlds: Worlds, spec: EpisodeSpec) -> Measured:
     parts = {"setup": setup, "physics": world.physics_seconds, "rendering": session.rendering_seconds,
              "serving": channel.serving - world.physics_seconds - session.rendering_seconds,
              "program": ran - channel.serving}
-    measured = Measured(time.perf_counter() - started, parts, (world.steps, world.succeeded, exit_reason),
-                        final_state(world))
-    worlds.give_back(world, world_key(spec.backend, spec.env_name, spec.scene, spec.cameras))
-    return measured
+    outcome, final = (world.steps, world.succeeded, exit_reason), final_state(world)
+    letting_go = time.perf_counter()
+    worlds.give_back(world, world_key(spec.backend, spec.env_name, spec.scene, spec.cameras))  # closed if not kept
+    parts["after"] = time.perf_counter() - letting_go
+    return Measured(time.perf_counter() - started, parts, outcome, final)
 
 
 class Stack:
@@ -213,7 +214,7 @@ class Stack:
             if video and not row.video:
                 raise RuntimeError(f"episode {job.episode_id} has no video")
         parts = {k: timing.get(k, 0.0) for k in ("setup", "physics", "rendering", "program", "video", "harness")}
-        parts["hand-over"] = self.video_after  # the recording to the video process, after the result
+        parts["after"] = self.video_after  # after the result: the recording handed over, the world let go of
         parts["queue"] = wall - episode_wall - self.video_after  # claim, record the result
         if video:
             parts["video proc"] = sum(seconds for _, _, seconds in drawn)  # CPU seconds, in the video process
@@ -261,7 +262,8 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
         wall = statistics.median(m.wall for m in runs)
         print(f"  {mode:<18}" + "".join(cells) + f"{wall:>10.3f}{wall / base:>8.3f}")
     on = measured["stack, video on"]
-    worker_share = statistics.median((m.parts["video"] + m.parts["hand-over"]) / m.wall for m in on)
+    off_after = statistics.median(m.parts["after"] for m in measured["stack, video off"])  # the world let go of
+    worker_share = statistics.median((m.parts["video"] + m.parts["after"] - off_after) / m.wall for m in on)
     path = statistics.median(m.parts["video"] / m.wall for m in on)
     process_share = statistics.median(m.parts["video proc"] / m.wall for m in on)
     off = statistics.median(m.wall for m in measured["stack, video off"])
@@ -273,7 +275,7 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
           f"setup {stacked['setup'] - direct['setup']:+.3f} s (zygote fork, handshake), "
           f"program+channel {stacked['program'] - direct['program']:+.3f} s, "
           f"serving+harness {stacked['harness'] - direct['serving']:+.3f} s (validation, budgets, trace), "
-          f"queue {stacked['queue']:+.3f} s (claim, result), "
+          f"queue {stacked['queue']:+.3f} s (claim, result), after {stacked['after'] - direct['after']:+.3f} s, "
           f"physics {stacked['physics'] - direct['physics']:+.3f} s, rendering {stacked['rendering'] - direct['rendering']:+.3f} s")
 
 

@@ -9,6 +9,7 @@ saw: its exit message, the signal that ended it, the CPU it used, its memory cgr
 from __future__ import annotations
 
 import hashlib
+import logging
 import select
 import signal
 import time
@@ -25,10 +26,12 @@ from worker.perception import Perception
 from worker.session import ApiSession
 from worker.worlds import Worlds, world_key
 
+log = logging.getLogger("encore.episode")
 DEFAULT_WALL_SECONDS = 300.0
 HELLO_SECONDS = 10.0  # from fork to the child's first message
 MAX_ERROR_CHARS = 20_000
 MAX_VERDICTS = 256
+DEFAULT_LIMITS = jail.Limits(cpu_seconds=int(DEFAULT_WALL_SECONDS) + 5)  # an episode's with the default budgets
 
 
 class IntegrityError(Exception):
@@ -81,6 +84,7 @@ class EpisodeRunner:
         self.worlds = Worlds()
         self._last: tuple | None = None  # the last episode's (world, its key, its recorder), until settled
         self._verdicts: OrderedDict[str, static_check.Verdict] = OrderedDict()  # by source sha256
+        self._spare: tuple[jail.Limits, ProgramProcess] | None = None  # the next episode's child (prepare)
 
     @property
     def profile(self) -> list[str]:
@@ -89,7 +93,29 @@ class EpisodeRunner:
     def close(self) -> None:
         self._settle()
         self.worlds.close()
+        if self._spare is not None:
+            self._spare[1].kill()
+            self._spare = None
         self.zygote.close()
+
+    def prepare(self) -> None:
+        """Fork the next episode's jailed child now, between episodes: it says hello and waits in its jail,
+        having run no program byte, for the source (an episode with other limits forks its own)."""
+        if self._spare is not None:
+            return
+        try:
+            self._spare = (DEFAULT_LIMITS, self.zygote.spawn(DEFAULT_LIMITS))
+        except Exception as exc:  # the episode will fork its own (and fail as infrastructure if it cannot)
+            log.warning("no spare jailed child: %s: %s", type(exc).__name__, exc)
+
+    def _child(self, limits: jail.Limits) -> tuple[ProgramProcess, bool]:
+        """A jailed child for an episode under `limits`: the spare if it has them; whether it was."""
+        spare, self._spare = self._spare, None
+        if spare is not None:
+            if spare[0] == limits:
+                return spare[1], True
+            spare[1].kill()
+        return self.zygote.spawn(limits), False
 
     def store_video(self) -> tuple[str | None, float]:
         """The last episode's video, drawn from its recorded states, encoded and stored now; (its sha256, the
@@ -196,9 +222,16 @@ class EpisodeRunner:
         limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5,
                              memory_mib=int(spec.budgets.get("memory_mib", jail.Limits.memory_mib)))
         spawning = time.monotonic()
-        program = self.zygote.spawn(limits)
+        program, spared = self._child(limits)
         try:
-            _handshake(program, spec.source)
+            try:
+                _handshake(program, spec.source)
+            except jail.JailError:
+                if not spared:
+                    raise
+                program.kill()  # a spare that did not last (its hello came, it went): a child of its own
+                program = self.zygote.spawn(limits)
+                _handshake(program, spec.source)
             session.setup_seconds += time.monotonic() - spawning
             deadline = time.monotonic() + wall_seconds
             session.backend.watchdog = _watchdog(program, deadline)  # reaches into a motion (the rig's)
