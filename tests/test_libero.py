@@ -295,6 +295,43 @@ def test_the_scripted_demonstrator_succeeds_and_writes_libero_layout(data_dir, e
     assert np.array_equal(theirs.demos[0].images["agentview"], demo.images["agentview"])  # turned upright too
 
 
+@needs_libero
+def test_the_demonstrator_has_a_script_for_every_stock_task_of_the_three_suites():
+    from libero.libero import get_libero_path
+    from libero.libero.envs.bddl_utils import robosuite_parse_problem
+
+    from worker.demos.libero_scripted import script
+
+    motions = {}
+    for suite, _name in libero_catalog.SUITES.values():
+        for entry in libero_catalog.table()["suites"][suite]:
+            goal = robosuite_parse_problem(os.path.join(get_libero_path("bddl_files"), entry["bddl_file"]))["goal_state"]
+            motions[f"{suite}:{entry['index']}"] = [step[0] for step in script(goal)]  # ValueError: no script
+    assert len(motions) == 30
+    assert motions["libero_goal:3"] == ["clear_drawer", "open_drawer", "pick", "place"]  # open, then put inside
+    assert motions["libero_goal:5"] == ["push"] and motions["libero_goal:7"] == ["turn_on"]
+    assert all(motions[f"libero_object:{i}"] == ["pick", "place"] for i in range(10))
+    with pytest.raises(ValueError):
+        script([["close", "wooden_cabinet_1_top_region"]])
+
+
+@needs_libero
+@pytest.mark.slow
+@pytest.mark.parametrize("env_name", [
+    "libero_spatial:7",  # the bowl on the stove (a development state's objects on fixtures)
+    "libero_goal:2",  # the wine bottle on top of the cabinet (carried over the cabinet and the rack)
+    "libero_goal:3",  # open the top drawer and put the bowl inside (the bowl is moved from under it first)
+    pytest.param("libero_goal:5", marks=pytest.mark.xfail(strict=True, reason="the push leaves the plate short")),
+    "libero_goal:7",  # turn on the stove (the knob twisted)
+    "libero_goal:9",  # the wine bottle on the rack (laid along its top shelf)
+])
+def test_the_scripted_demonstrator_succeeds_on_the_tasks_it_learnt_last(data_dir, env_name):
+    from worker.demos.libero_scripted import demonstrate
+
+    episode = demonstrate(env_name, 1000, cameras=[], max_steps=600)
+    assert episode.success and episode.rewards[-1] == 1.0 and len(episode) <= 600
+
+
 def _base_position(model_file) -> list[float]:
     import re
 

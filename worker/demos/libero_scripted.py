@@ -9,7 +9,7 @@ moves. Goals it can do:
   or a region site such as basket_1_contain_region or flat_stove_1_cook_region);
 - (Open drawer_region): pinch the drawer's handle from the front and pull it out;
 - (In obj drawer_region): open that drawer first if it is shut, then lower obj into it;
-- (On obj main_table_<name>_region): slide obj along the table there, pushed between the open fingers;
+- (On obj main_table_<name>_region): slide obj along the table there, pushed by the open fingers;
 - (On obj region) where the region's site is tilted (a wine rack's shelf): lean the held object 20 degrees
   towards the side the site faces and set its bottom down in the region;
 - (Turnon stove): grasp the knob's ridge from above and twist it (LIBERO: on past 0.5 rad).
@@ -49,12 +49,13 @@ TALL_RATIO = 2.5  # an object this many times taller than wide (a bottle) is hel
 TALL_GRASP_DEPTH_M = 0.04  # below its top (the palm sits ~5 cm above the tool point)
 CLEARANCE_M = 0.04  # the held object's bottom this far above anything between pick and place
 DRAWER_RELEASE_M = 0.02  # the held object's bottom above the drawer region's floor when the jaw opens
-LEAN_RAD = math.radians(20)  # a bottle leaning in a rack (resting stably with its bottom in the region)
+LEAN_RAD = math.radians(60)  # a bottle laid along a wine rack's groove (it slides down to the region)
 LEAN_OUT_M = 0.05  # its bottom this far out from the tilted site along the site's normal
 PUSH_TOLERANCE_M = 0.012  # a pushed object's centre this near the region's centre
 PUSH_BEHIND_M = 0.025  # the fingers start this far behind the pushed object's edge
 PUSH_TRIES = 4
 PUSH_LEAN_RAD = math.radians(30)  # the fingers point down and back under the hand, which leans forward
+HAND_ROOM_M = 0.05  # the hand's half-depth and a margin: closer to a wall than this, a pushing hand leans
 PUSH_HEIGHT_M = 0.02  # the tool point above the pushed object's bottom
 KNOB_TURN_RAD = 1.0  # LIBERO's flat stove is on from 0.5 rad; its range ends at 2.1
 SPOT_MARGIN_M = 0.015  # a set-down spot's clearance around the object's footprint
@@ -302,11 +303,12 @@ def lean(b: LiberoBackend, scene: _Scene, target: str, held: np.ndarray, held_na
     R = b.tool_rotation()
     origin = b.object_pose(held_name)[0] - b.eef()["pos"]  # the body origin, from the tool point
     tool = site + LEAN_OUT_M * normal - Q @ origin
-    approach = tool + APPROACH_M * normal
+    approach = tool + [0.0, 0.0, APPROACH_M]  # set down from above, onto the rack's top shelf
     carry = max(_carry_height(b, scene, held_name, approach, held), approach[2])
     here = b.eef()["pos"]
     b.move([here[0], here[1], carry], R)
     b.move([approach[0], approach[1], carry], R)
+    b.move([approach[0], approach[1], carry], Q @ R)  # turned up here, clear of the rack
     b.move(approach, Q @ R)
     b.move(tool, Q @ R)
     b.grip(JAW_OPEN_M)
@@ -314,36 +316,47 @@ def lean(b: LiberoBackend, scene: _Scene, target: str, held: np.ndarray, held_na
     b.move([approach[0], approach[1], carry], Q @ R)
 
 
+def _crowded(scene: _Scene, name: str, point: np.ndarray, room: float = HAND_ROOM_M) -> bool:
+    """Whether something other than `name` stands within `room` of this point (xy): no room for the hand."""
+    for other in (*scene.inner.objects_dict, *scene.inner.fixtures_dict):
+        if other == name or other in TABLES:
+            continue
+        try:
+            lo, hi = scene.object_box(other)
+        except (ValueError, AttributeError):
+            continue
+        if np.linalg.norm(point[:2] - np.clip(point[:2], lo[:2], hi[:2])) < room:
+            return True
+    return False
+
+
 def push(b: LiberoBackend, scene: _Scene, name: str, region: str) -> None:
-    """Slide an object along the table until its centre is in the region: in legs along the base's x or y
-    axis (the larger remaining one first), pushed from behind by both open fingers, which straddle its
-    centre line."""
+    """Slide an object along the table until its centre is in the region: pushed straight at the region's
+    centre from behind by both open fingers, which straddle its centre line (the arm cannot reach far
+    enough behind an object on the table's far side to push it back towards the robot)."""
     goal = scene.site(region)
     for _ in range(PUSH_TRIES):
         lo, hi = scene.object_box(name)
         centre = (lo + hi) / 2
         delta = goal[:2] - centre[:2]
-        if np.linalg.norm(delta) < PUSH_TOLERANCE_M:
+        distance = float(np.linalg.norm(delta))
+        if distance < PUSH_TOLERANCE_M:
             return
-        axis = int(np.argmax(np.abs(delta)))
-        sign = math.copysign(1.0, delta[axis])
-        R = _yaw_down(0.0 if axis == 1 else math.pi / 2)  # the jaw (and so the fingers) across the push
+        way = np.array([delta[0], delta[1], 0.0]) / distance
+        R = _yaw_down(math.atan2(way[1], way[0]) + math.pi / 2)  # the jaw (and so the fingers) across the push
         start = np.array([centre[0], centre[1], lo[2] + PUSH_HEIGHT_M])
-        start[axis] -= sign * ((hi[axis] - lo[axis]) / 2 + PUSH_BEHIND_M)
-        # the hand leans over the object, so that only the fingers need room behind it (a cabinet's wall
-        # may stand a few centimetres behind a plate)
-        lean = Rotation.from_euler("x", -sign * PUSH_LEAN_RAD) if axis == 1 else Rotation.from_euler("y", sign * PUSH_LEAN_RAD)
-        R = lean.as_matrix() @ R
-        end = start.copy()
-        end[axis] += delta[axis]
+        start -= way * (float(np.max(hi[:2] - lo[:2])) / 2 + PUSH_BEHIND_M)
+        if _crowded(scene, name, start):  # the hand leans over the object: only the fingers need room
+            axis = np.cross([0.0, 0.0, -1.0], -way)
+            R = Rotation.from_rotvec(axis / np.linalg.norm(axis) * PUSH_LEAN_RAD).as_matrix() @ R
+        end = start + way * distance
         b.grip(JAW_OPEN_M)
         tool = b.eef()["pos"]
         b.move([tool[0], tool[1], max(tool[2], CARRY_Z_M)], R)
         b.move([start[0], start[1], hi[2] + APPROACH_M], R)
         b.move(start, R)
         b.move(end, R)
-        back = end.copy()
-        back[axis] -= sign * 0.02
+        back = end - way * 0.02
         b.move(back, R)
         b.move([back[0], back[1], hi[2] + APPROACH_M], R)
 
