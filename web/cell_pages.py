@@ -73,8 +73,9 @@ def cell_page(cell_id: str, request: Request):
             agent_body += agent_pages.start_form(cell.id)
         body += section("Agent sessions", agent_body, anchor="agents",
                         note="A fresh agent per session, developing this cell through its tools until it freezes.")
+        brief_text = brief.render(cell, cell_packs, packs.packs_state(session, cell), catalog.arms_of(session, cell))
         body += section("Brief", Safe(f'<details><summary>What this cell\'s agent is told</summary>'
-                                      f'<pre class="output">{esc(brief.render(cell, cell_packs, packs.packs_state(session, cell)))}</pre></details>'),
+                                      f'<pre class="output">{esc(brief_text)}</pre></details>'),
                         anchor="brief")
         events = [f"/events/cells/{cell.id}"] if any(r.finished_at is None for r in cell_runs) else None
         return html_page(cell.id, body, principal, active="/cells", crumbs=[("/cells", "cells"), ("", cell.id)],

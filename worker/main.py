@@ -19,6 +19,7 @@ from core.database import make_engine, make_sessionmaker
 from sandbox.jail import sealed_verdict
 from core import jobs, queue
 from worker.backends import available
+from worker.backends.motion import PROGRESS_RULE
 from worker.episode import EpisodeRunner, EpisodeSpec
 from worker.video_worker import VideoWorker
 
@@ -65,6 +66,11 @@ def capabilities() -> dict[str, dict]:
     changes its results. Declared when the worker registers, and the claim takes only such work."""
     return {name: {package: version(package) for package in described.packages}
             for name, described in sorted(available().items()) if described.declared_here(os.environ)}
+
+
+def arm_facts() -> dict[str, dict]:
+    """What the brief tells of each backend's arms, from its descriptor (`limits`), with move()'s stopping rule."""
+    return {name: {**described.limits, "move": PROGRESS_RULE} for name, described in sorted(available().items())}
 
 
 def spec_for(job: queue.Job) -> EpisodeSpec:
@@ -129,7 +135,8 @@ class WorkerLoop:
             os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),
-                              {"jail": self.runner.profile, "backends": self.capabilities, "jobs": list(JOB_KINDS)})
+                              {"jail": self.runner.profile, "backends": self.capabilities, "jobs": list(JOB_KINDS),
+                               "arms": arm_facts()})
         log.info("worker %s ready; backends: %s; jail: %s", self.owner, ", ".join(self.capabilities),
                  "+".join(self.runner.profile))
         try:

@@ -17,6 +17,9 @@ TEMPLATE = """\
 {notes}
 Cameras: {cameras}. Horizon: {horizon} control steps.
 
+## Arms, and what act() and move() do
+{arms}
+
 ## What you write
 A Python module with a top-level function `run(api)` (at most {max_bytes} bytes). It runs in a separate
 process that holds no simulator; everything it knows comes from `api`. numpy is available.
@@ -118,12 +121,35 @@ def development_lines(cell: Cell) -> str:
             f"GET /api/v1/cells/{cell.id} shows what is left. {feedback}")
 
 
-def render(cell: Cell, packs: list[tuple[int, object]] = (), packs_state: str | None = None) -> str:
-    """`packs_state`: why a cell that draws on demonstrations has none yet ("building", "failed")."""
+def arm_lines(arms: dict | None) -> str:
+    """The arms' facts as the backend's workers declare them (worker/backends/<backend>.py DESCRIPTOR.limits)."""
+    if not arms:
+        return ("No worker with this task's backend has registered yet: read this brief again once one has (it "
+                "then states the arms' reach, joint and jaw limits, and what act()'s numbers mean).")
+    lines = []
+    if "act" in arms:
+        lines.append(f"- act(): {arms['act']}")
+    if "move" in arms:
+        lines.append(f"- move(): {arms['move']}")
+    if "workspace" in arms:
+        lines.append(f"- Reach: {arms['workspace']}.")
+    if "jaw_m" in arms:
+        closed, opened = arms["jaw_m"]
+        lines.append(f"- Jaw: gripper()['width'] runs from {closed:g} m (closed on nothing) to {opened:g} m (open).")
+    if "joints_rad" in arms:
+        joints = ", ".join(f"{name} {lo:g}..{hi:g}" for name, (lo, hi) in arms["joints_rad"].items())
+        lines.append(f"- Joint limits (rad), each arm: {joints}.")
+    return "\n".join(lines)
+
+
+def render(cell: Cell, packs: list[tuple[int, object]] = (), packs_state: str | None = None,
+           arms: dict | None = None) -> str:
+    """`packs_state`: why a cell that draws on demonstrations has none yet ("building", "failed"); `arms`: what
+    the backend's workers declare of its arms (server/catalog/service.py declared_arms)."""
     task = cell.task
     return TEMPLATE.format(
         cell_id=cell.id, intent=cell.intent, notes=task.notes, cameras=", ".join(task.cameras),
         horizon=task.horizon, max_bytes=MAX_SOURCE_BYTES, api=api_reference(), budgets=budget_lines(cell.budgets),
         dev_lo=cell.dev_seed_lo, dev_hi=cell.dev_seed_hi, packs=pack_lines(cell, list(packs), packs_state),
-        development=development_lines(cell),
+        development=development_lines(cell), arms=arm_lines(arms),
     )

@@ -31,17 +31,14 @@ METAWORLD_NOTES = (
     "Meta-World (Sawyer arm). The robot base frame is the world frame: x to the robot's right, y away "
     "from the robot across the table, z up; the tabletop is at z = 0. The wrist orientation is fixed: "
     "move() accepts R=None (or the current tool_rotation()) and refuses any other rotation. One control "
-    "step is 12.5 ms. The jaw opens to about 0.094 m. act(action) takes Meta-World's own action "
-    "[dx, dy, dz, grip], each in -1..1 (1.0 moves the hand's target 1 cm; grip > 0 closes)."
+    "step is 12.5 ms."
 )
 METAWORLD_CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
 ROBOSUITE_NOTES = (
     "robosuite (Franka Panda, operational-space control). Every pose is in the frame of robot0's base: "
     "x forward from the robot, y to its left, z up. The tool frame sits between the finger pads; its z "
     "axis points out of the hand and the jaw closes along its x axis. move() takes a target position and, "
-    "optionally, a 3x3 tool rotation R. One control step is 50 ms. The jaw opens to 0.08 m. act(action) "
-    "takes, per arm, the tool's x, y, z (m) and an axis-angle rotation (rad) in robot0's base frame, then "
-    "the gripper command (-1 opens, +1 closes, 0 holds). Arms: {arms}."
+    "optionally, a 3x3 tool rotation R. One control step is 50 ms. Arms: {arms}."
 )
 ROBOSUITE_CAMERAS = ["frontview", "birdview", "agentview", "sideview", "robot0_robotview", "robot0_eye_in_hand"]
 

@@ -49,5 +49,5 @@ def get_brief(cell_id: str, session: SessionDep, principal: PrincipalDep):
     packs = packs_of(session, cell.id)
     return BriefOut(cell=cell.id, intent=cell.intent, cameras=cell.task.cameras, horizon=cell.task.horizon,
                     dev_seeds=(cell.dev_seed_lo, cell.dev_seed_hi), budgets=cell.budgets,
-                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs, packs_state(session, cell)),
+                    packs=[p.sha256 for _, p in packs], text=brief.render(cell, packs, packs_state(session, cell), service.arms_of(session, cell)),
                     development=DevelopmentOut.of(development.development(session, cell)))

@@ -38,8 +38,7 @@ NOTES = (
     "control). Every pose is in the frame of robot0's base: x forward from the robot, y to its left, z up. "
     "The tool frame sits between the finger pads; its z axis points out of the hand and the jaw closes along "
     "its x axis. move() takes a target position and, optionally, a 3x3 tool rotation R. One control step is "
-    "50 ms. The jaw opens to 0.08 m. act(action) takes the tool's x, y, z (m) and an axis-angle rotation "
-    "(rad) in robot0's base frame, then the gripper command (-1 opens, +1 closes, 0 holds). Cameras: "
+    "50 ms. Cameras: "
     "agentview (over the scene, facing the robot) and robot0_eye_in_hand (on the wrist). Arms: one ('right', "
     "or 0). The task is judged by LIBERO's own success check."
 )

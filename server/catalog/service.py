@@ -6,6 +6,7 @@ from sqlalchemy.orm import Session
 from server.auth.service import Principal
 from server.catalog import builtin
 from core.models.catalog import Cell, Suite, Task
+from core.models.runs import Worker
 from server.errors import NotFound
 
 
@@ -64,3 +65,18 @@ def get_cell(session: Session, principal: Principal, cell_id: str) -> Cell:
     if cell is None:
         raise NotFound(f"cell {cell_id!r} not found")
     return cell
+
+
+def declared_arms(session: Session, backend: str, env_name: str) -> dict | None:
+    """What the workers with this backend declare of its arms (their descriptor's `limits`, as the latest
+    to register reported them), with a task's own facts (by env_name) over the backend's; None if no
+    worker with the backend has registered."""
+    for worker in session.scalars(select(Worker).order_by(Worker.started_at.desc())):
+        facts = ((worker.info or {}).get("arms") or {}).get(backend)
+        if facts:
+            return {k: v for k, v in facts.items() if k != "by_env"} | (facts.get("by_env") or {}).get(env_name, {})
+    return None
+
+
+def arms_of(session: Session, cell: Cell) -> dict | None:
+    return declared_arms(session, cell.task.suite.backend, cell.env_name or cell.task.env_name)

@@ -28,6 +28,11 @@ class Descriptor:
     task_demo_cameras: dict[str, tuple[str, ...]] = field(default_factory=dict)  # by env_name, where a task has more
     packages: tuple[str, ...] = ()  # whose versions change results (recorded with each result)
     video_interval_s: float | None = None  # simulated seconds between episode-video frames (None: video's default)
+    # What the brief tells of the arms (JSON, declared by each worker as it registers): "act", what act()'s
+    # numbers mean (absolute or relative, frame, units); "workspace", where the hand can go, in the base
+    # frame; "jaw_m", the jaw's [closed, open] width as gripper() reports it; "joints_rad", each arm
+    # joint's [low, high]; "by_env", any of these that a task (by env_name) changes.
+    limits: dict = field(default_factory=dict)
     oracle_perception: bool = True  # sam3/ground may read the renderer's segmentation (False: a model server only)
     needs_env: str | None = None  # a worker declares this backend only where this variable is set (a rig's config)
     judge: str = "predicate"  # "human": no predicate here, a person judges (an episode's success stays None)
@@ -65,6 +70,10 @@ class Descriptor:
             return abs(finger_qpos.reshape(-1)) * 2
         closure = finger_qpos[:, 0] - finger_qpos[:, 1]
         return self.jaw_open_m - closure if self.jaw_open_m is not None else closure
+
+    def limits_for(self, env_name: str) -> dict:
+        return {key: value for key, value in self.limits.items() if key != "by_env"} | \
+            self.limits.get("by_env", {}).get(env_name, {})
 
     def gripper_channels(self, action_dim: int, arms: list[str]) -> dict[str, int]:
         """Which action component commands each arm's jaw (arms' actions stand side by side)."""

@@ -26,6 +26,18 @@ DESCRIPTOR = Descriptor(
     gripper_component=3,
     jaw_open_m=0.0943,  # its finger joints measure closure: pad-to-pad distance open, measured on 3.1.1
     packages=("mujoco", "metaworld", "gymnasium", "numpy"),
+    limits={
+        "act": "act([dx, dy, dz, grip]) is relative: it moves the hand's mocap target by dx, dy, dz along the base "
+               "frame's axes (each -1..1; 1.0 = 1 cm) for one 12.5 ms step, and drives the jaw with effort grip "
+               "(-1 opens .. +1 closes). move(xyz) takes an absolute position of the tool point (m, base frame).",
+        "workspace": "the hand's target is kept within x -0.50..0.50, y 0.40..1.00, z 0.05..0.50 m (Meta-World's "
+                     "mocap box; the base frame is the world frame): a target outside it is reached only up to the "
+                     "box's edge",
+        "jaw_m": [0.024, 0.094],  # fully closed on nothing, and open (tests/test_metaworld_backend.py)
+        "joints_rad": {"right_j0": [-3.05, 3.05], "right_j1": [-3.8, -0.5], "right_j2": [-3.04, 3.04],
+                       "right_j3": [-3.04, 3.04], "right_j4": [-2.98, 2.98], "right_j5": [-2.98, 2.98],
+                       "right_j6": [-4.71, 4.71]},
+    },
 )
 CAMERAS = ["corner", "corner2", "corner3", "corner4", "topview", "behindGripper", "gripperPOV"]
 

@@ -127,6 +127,21 @@ DESCRIPTOR = Descriptor(
     scene_camera="frontview",
     visual_geom_groups=VISUAL_GEOM_GROUPS,
     packages=("mujoco", "robosuite", "numpy"),
+    limits={
+        "act": "act(action) is absolute: per arm (robot0 first) the tool's target x, y, z (m) and rotation as an "
+               "axis-angle vector (rad), both in robot0's base frame as eef() reports them, then the gripper "
+               "command (-1 opens, +1 closes, 0 holds), for one 50 ms step; the pose is held afterwards.",
+        "workspace": "each Panda reaches about 0.85 m from its shoulder, which is 0.33 m above its base; "
+                     "robot0's base is the origin of the frame",
+        "jaw_m": [0.0, 0.08],
+        "joints_rad": {"joint1": [-2.9, 2.9], "joint2": [-1.76, 1.76], "joint3": [-2.9, 2.9],
+                       "joint4": [-3.07, -0.07], "joint5": [-2.9, 2.9], "joint6": [-0.02, 3.75],
+                       "joint7": [-2.9, 2.9]},
+        "by_env": {"TwoArmHandover": {
+            "workspace": "each Panda reaches about 0.85 m from its shoulder, 0.33 m above its base; robot1's base "
+                         "sits at (0, 1.20, 0) in robot0's base frame, facing the same way (its hand starts near "
+                         "(0.44, 1.20, 0.09))"}},
+    },
     act_poses=True,
     # what env.step takes from our backend, and so what our demonstrator records: absolute world-frame poses
     demo_controller={"type": "OSC_POSE", "input_type": "absolute", "input_ref_frame": "world"},
