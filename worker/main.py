@@ -19,7 +19,6 @@ from core.database import make_engine, make_sessionmaker
 from sandbox.jail import sealed_verdict
 from core import jobs, queue
 from worker.backends import available
-from worker.backends.motion import PROGRESS_RULE
 from worker.episode import EpisodeRunner, EpisodeSpec
 from worker.video_worker import VideoWorker
 
@@ -69,8 +68,8 @@ def capabilities() -> dict[str, dict]:
 
 
 def arm_facts() -> dict[str, dict]:
-    """What the brief tells of each backend's arms, from its descriptor (`limits`), with move()'s stopping rule."""
-    return {name: {**described.limits, "move": PROGRESS_RULE} for name, described in sorted(available().items())}
+    """What the brief tells of each backend's arms: its descriptor's `limits`."""
+    return {name: described.limits for name, described in sorted(available().items()) if described.limits}
 
 
 def spec_for(job: queue.Job) -> EpisodeSpec:

@@ -29,7 +29,8 @@ class Descriptor:
     packages: tuple[str, ...] = ()  # whose versions change results (recorded with each result)
     video_interval_s: float | None = None  # simulated seconds between episode-video frames (None: video's default)
     # What the brief tells of the arms (JSON, declared by each worker as it registers): "act", what act()'s
-    # numbers mean (absolute or relative, frame, units); "workspace", where the hand can go, in the base
+    # numbers mean (absolute or relative, frame, units); "move", when move() stops (motion.PROGRESS_RULE, for
+    # the backends that use it); "workspace", where the hand can go, in the base
     # frame; "jaw_m", the jaw's [closed, open] width as gripper() reports it; "joints_rad", each arm
     # joint's [low, high]; "by_env", any of these that a task (by env_name) changes.
     limits: dict = field(default_factory=dict)

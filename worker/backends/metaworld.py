@@ -8,7 +8,7 @@ from metaworld.env_dict import ALL_V3_ENVIRONMENTS_GOAL_OBSERVABLE
 
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
-from worker.backends.motion import Progress
+from worker.backends.motion import PROGRESS_RULE, Progress
 from worker.backends.descriptor import Descriptor
 
 DESCRIPTOR = Descriptor(
@@ -27,6 +27,7 @@ DESCRIPTOR = Descriptor(
     jaw_open_m=0.0943,  # its finger joints measure closure: pad-to-pad distance open, measured on 3.1.1
     packages=("mujoco", "metaworld", "gymnasium", "numpy"),
     limits={
+        "move": PROGRESS_RULE,
         "act": "act([dx, dy, dz, grip]) is relative: it moves the hand's mocap target by dx, dy, dz along the base "
                "frame's axes (each -1..1; 1.0 = 1 cm) for one 12.5 ms step, and drives the jaw with effort grip "
                "(-1 opens .. +1 closes). move(xyz) takes an absolute position of the tool point (m, base frame).",

@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation
 from worker.backends.base import Backend
 from worker.backends.cameras import CameraRig
 from worker.backends.descriptor import Descriptor
-from worker.backends.motion import Progress, angle_between, clip_norm, step_toward, target_point, turn_toward
+from worker.backends.motion import PROGRESS_RULE, Progress, angle_between, clip_norm, step_toward, target_point, turn_toward
 
 
 class _QuietRobosuite(logging.Filter):
@@ -128,6 +128,7 @@ DESCRIPTOR = Descriptor(
     visual_geom_groups=VISUAL_GEOM_GROUPS,
     packages=("mujoco", "robosuite", "numpy"),
     limits={
+        "move": PROGRESS_RULE,
         "act": "act(action) is absolute: per arm (robot0 first) the tool's target x, y, z (m) and rotation as an "
                "axis-angle vector (rad), both in robot0's base frame as eef() reports them, then the gripper "
                "command (-1 opens, +1 closes, 0 holds), for one 50 ms step; the pose is held afterwards.",
