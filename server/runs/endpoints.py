@@ -39,7 +39,7 @@ def list_runs(session: SessionDep, principal: PrincipalDep, cell: str | None = N
 
 @router.get("/runs/{run_id}", response_model=RunOut, responses=errors(404, 422))
 def get_run(run_id: RowId, session: SessionDep, principal: PrincipalDep):
-    return visible_run(principal, service.get_run(session, principal, run_id))
+    return visible_run(principal, service.get_run(session, principal, run_id, summary=True))
 
 
 def _episode(session, principal, run_id: int, seed: int):

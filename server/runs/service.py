@@ -4,7 +4,7 @@ import random
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer, selectinload
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog import development
@@ -107,8 +107,20 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
     return run
 
 
-def get_run(session: Session, principal: Principal, run_id: int) -> Run:
-    return get_in_scope(session, principal, Run, run_id, "run")
+# What a run's view leaves out of its episodes (visibility._summary): a poll of the run's status would
+# otherwise read and decode every episode's trace and output each time (4x the CPU for 500-call traces).
+EPISODE_DETAIL = (Episode.trace, Episode.output, Episode.environment, Episode.timing)
+
+
+def get_run(session: Session, principal: Principal, run_id: int, *, summary: bool = False) -> Run:
+    """The run; with `summary`, its episodes without EPISODE_DETAIL (for its view, not an episode's)."""
+    # Loaded here, then found in the session by get_in_scope's scope check (held: the session's map is weak).
+    loaded = session.scalars(select(Run).where(Run.id == run_id)
+                             .options(selectinload(Run.episodes).options(*map(defer, EPISODE_DETAIL)))).all() \
+        if summary else None
+    run = get_in_scope(session, principal, Run, run_id, "run")
+    del loaded
+    return run
 
 
 def list_runs(session: Session, principal: Principal, cell_id: str | None = None, limit: int = 50) -> list[Run]:

@@ -56,19 +56,28 @@ def agent_exit_reason(reason: str | None) -> str | None:
 def visible_episode(principal: Principal, run: Run, episode: Episode) -> EpisodeDetail:
     """The episode as this caller may see it (the caller must already be allowed the run)."""
     success, admin = shows_success(principal, run), principal.is_admin
-    exit_reason = episode.exit_reason if success else agent_exit_reason(episode.exit_reason)
-    error = episode.error
-    if episode.state == EpisodeState.FAILED and not admin:
-        error = INFRASTRUCTURE_NOTE
     return EpisodeDetail(
-        id=episode.id, seed=episode.seed, state=episode.state, attempt=episode.attempt,
-        success=episode.success if success else None, exit_reason=exit_reason, steps=episode.steps,
-        sim_time=episode.sim_time, wall_time=episode.wall_time, calls=episode.calls, error=error,
-        infra_errors=len(episode.infra_errors or []), run=run.id, output=episode.output,
+        **_summary(principal, run, episode), run=run.id, output=episode.output,
         trace=episode.trace if success else _agent_trace(episode.trace),
         environment=episode.environment if admin else None, timing=episode.timing,
         video=episode.video if admin else None, finished_at=episode.finished_at,
         infrastructure=[dict(e) for e in episode.infra_errors or []] if admin else None,
+    )
+
+
+def _summary(principal: Principal, run: Run, episode: Episode) -> dict:
+    """The fields of EpisodeOut, the episode in its run's view: no trace, output or timings, so a run's
+    status reads none of them (server/runs/service.py leaves them unloaded for a poll)."""
+    success = shows_success(principal, run)
+    error = episode.error
+    if episode.state == EpisodeState.FAILED and not principal.is_admin:
+        error = INFRASTRUCTURE_NOTE
+    return dict(
+        id=episode.id, seed=episode.seed, state=episode.state, attempt=episode.attempt,
+        success=episode.success if success else None,
+        exit_reason=episode.exit_reason if success else agent_exit_reason(episode.exit_reason), steps=episode.steps,
+        sim_time=episode.sim_time, wall_time=episode.wall_time, calls=episode.calls, error=error,
+        infra_errors=len(episode.infra_errors or []),
     )
 
 
@@ -92,15 +101,13 @@ def visible_run(principal: Principal, run: Run) -> RunOut:
     else:
         state = "running"
     shown = released(run)
-    episodes = [visible_episode(principal, run, e) for e in run.episodes] if shown else None
     return RunOut(
         id=run.id, cell=run.cell_id, version=run.version_id, version_ref=f"{run.cell_id}@{run.version.number}",
         kind=run.kind, seeds=run.seeds, state=state,
         counts=counts if shown else {"finished": finished, "total": total}, finished=finished, total=total,
         successes=sum(bool(e.success) for e in run.episodes) if shows_success(principal, run) else None,
         created_at=run.created_at, finished_at=run.finished_at,
-        episodes=[EpisodeOut(**e.model_dump(include=set(EpisodeOut.model_fields))) for e in episodes]
-        if episodes is not None else None,
+        episodes=[EpisodeOut(**_summary(principal, run, e)) for e in run.episodes] if shown else None,
     )
 
 
