@@ -28,7 +28,7 @@ def confirm(cell_id: str, number: Number, session: SessionDep, principal: Princi
 
 
 @router.post("/cells/{cell_id}/trials/{number}/judgment", response_model=BandOut,
-             responses=errors(403, 404, 409, 422))
+             responses=errors(400, 403, 404, 409, 422))
 def judge(cell_id: str, number: Number, body: JudgmentIn, session: SessionDep, principal: PrincipalDep):
     """A judge marks a trial that has run (once). A key that developed or froze the cell may not (403)."""
     service.judge(session, principal, cell_id, number, body.success, body.note)
