@@ -35,7 +35,8 @@ def dev_run(sessions, cell: str) -> int:
 
 def test_every_task_whose_cells_draw_on_demonstrations_gets_one_record_job_once(sessions):
     queued = queue_recordings(sessions)
-    drawing = {t for c in builtin.cells() for t in c.demo_tasks}
+    drawing = {t for c in builtin.cells() for t in c.demo_tasks if builtin.task_by_id(t).scripted_demos}
+    assert "rig.cube-handover" not in drawing  # the rig's demonstrations are teleoperated and uploaded
     with sessions() as session:
         rows = list(session.scalars(select(Job).where(Job.id.in_(queued))))
     assert sorted(j.task_id for j in rows) == sorted(drawing)
@@ -60,6 +61,19 @@ def test_while_its_packs_are_built_a_cell_says_so_and_waits(client, keys, sessio
     claimed = queue.claim(sessions, "w", 30)
     assert claimed is not None and claimed.run_id == k0  # a k0 cell draws on nothing and never waits
     assert waiting != k0
+
+
+def test_packs_download_of_a_cell_whose_packs_are_being_built_writes_nothing_and_fails(settings, sessions, keys,
+                                                                                         tmp_path, capsys):
+    from server.app import create_app
+    from server.cli.main import main
+    from tests.live import serve_in_thread
+
+    queue_recordings(sessions, {"mw.pick-place"})
+    out = tmp_path / "packs.zip"
+    with serve_in_thread(create_app(settings, sessions)) as url:
+        assert main(["packs", "download", K3, "-o", str(out), "--url", url, "--key", keys["admin"]]) == 1
+    assert not out.exists() and "still being built" in capsys.readouterr().err
 
 
 def test_a_record_job_records_builds_attaches_and_releases_the_waiting_cell(client, keys, sessions, run_jobs):

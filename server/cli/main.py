@@ -163,8 +163,21 @@ def cmd_packs_list(args) -> None:
     emit_json(packs) if args.json else table(packs, ["position", "variant", "steps", "size", "sha256"])
 
 
+PACKS_WAIT_SECONDS = 10.0
+
+
 def cmd_packs_download(args) -> None:
-    data = client_from(args, timeout=600).get_bytes(f"/cells/{args.cell}/packs.zip")
+    """A cell without packs writes nothing and fails (409 while they are being built); --wait waits for them."""
+    client = client_from(args, timeout=600)
+    while True:
+        try:
+            data = client.get_bytes(f"/cells/{args.cell}/packs.zip")
+            break
+        except ApiFailure as exc:
+            if exc.status != 409 or not args.wait:
+                raise
+            print(f"{exc.message.partition(': ')[2] or exc.message}; waiting", file=sys.stderr)
+            time.sleep(PACKS_WAIT_SECONDS)
     Path(args.output).write_bytes(data)
     print(f"wrote {len(data)} bytes to {args.output}", file=sys.stderr)
 
@@ -554,6 +567,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = packs.add_parser("download", parents=[common], help="download a cell's packs as one archive")
     p.add_argument("cell")
     p.add_argument("-o", "--output", required=True)
+    p.add_argument("--wait", action="store_true", help="while the cell's packs are being built, wait for them")
     p.set_defaults(func=cmd_packs_download)
 
     keys = commands.add_parser("keys", help="API keys").add_subparsers(dest="keys_command", required=True)
