@@ -35,11 +35,12 @@ def dev_run(sessions, cell: str) -> int:
 
 def test_every_task_whose_cells_draw_on_demonstrations_gets_one_record_job_once(sessions):
     queued = queue_recordings(sessions)
-    drawing = {t for c in builtin.cells() for t in c.demo_tasks if builtin.task_by_id(t).scripted_demos}
-    assert "rig.cube-handover" not in drawing  # the rig's demonstrations are teleoperated and uploaded
+    drawing = {t for c in builtin.cells() for t in c.demo_tasks}
+    teleoperated = {t for t in drawing if not builtin.task_by_id(t).scripted_demos}
+    assert "rig.cube-handover" in teleoperated  # the rig's: recorded by people on the hardware, then uploaded
     with sessions() as session:
         rows = list(session.scalars(select(Job).where(Job.id.in_(queued))))
-    assert sorted(j.task_id for j in rows) == sorted(drawing)
+    assert sorted(j.task_id for j in rows) == sorted(drawing - teleoperated)
     assert {j.kind for j in rows} == {JobKind.RECORD}
     assert {j.task_id: j.requires for j in rows}["mw.door-open"] == "metaworld"
     libero = [j for j in rows if j.task_id.startswith("lp.")]
@@ -61,6 +62,16 @@ def test_while_its_packs_are_built_a_cell_says_so_and_waits(client, keys, sessio
     claimed = queue.claim(sessions, "w", 30)
     assert claimed is not None and claimed.run_id == k0  # a k0 cell draws on nothing and never waits
     assert waiting != k0
+
+
+def test_the_dashboard_lists_each_tasks_record_job(client, keys, sessions):
+    from tests.test_dashboard import cookie
+
+    queue_recordings(sessions, {"mw.pick-place", "lp.spatial.0"})
+    page = client.get("/workers", headers=cookie(keys["admin"])).text
+    assert "Built-in packs" in page and "0 of 2 tasks ready" in page and "waiting for a libero worker" in page
+    cell = client.get(f"/cells/{K3}", headers=cookie(keys["admin"])).text
+    assert "Its packs are being built" in cell
 
 
 def test_packs_download_of_a_cell_whose_packs_are_being_built_writes_nothing_and_fails(settings, sessions, keys,
