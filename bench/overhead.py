@@ -11,7 +11,7 @@ program on the same seeds run side by side
 asserting that each seed's trajectory (steps, success, final simulator state) is the same in all three.
 Printed per backend: the median episode wall time of each, the ratios, and where the time goes.
 Worlds are warm in both (built once per task, reset by seed, where the simulator allows it): one
-untimed warm-up episode per mode first.
+untimed warm-up episode (a capture) per mode first.
 
     .venv/bin/python bench/overhead.py [--seeds 3]          # Meta-World, robosuite one and two arms
     .venv-libero/bin/python bench/overhead.py               # LIBERO
@@ -46,6 +46,7 @@ from core.models.runs import Episode  # noqa: E402
 from sandbox.api_spec import validate  # noqa: E402
 from sandbox.child import Api, ApiError, run_program  # noqa: E402
 from server.auth.service import Principal  # noqa: E402
+from server.catalog import builtin  # noqa: E402
 from server.catalog.service import sync_builtin  # noqa: E402
 from server.programs.service import submit  # noqa: E402
 from server.runs.service import create_dev_run  # noqa: E402
@@ -59,6 +60,7 @@ from worker.worlds import Worlds, world_key  # noqa: E402
 ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
 EXAMPLES = ROOT / "examples"
 WARM_UP_SEED = 65
+WARM_UP = "def run(api):\n    api.capture(CAMERA)\n    api.eef()\n"  # builds the world, starts every process
 # Both arms: look, reach over the hammer's handle with robot0, close on it, lift; robot1 comes to meet it.
 TWO_ARMS = '''
 def run(api):
@@ -184,14 +186,14 @@ class Stack:
             self.video_after = time.perf_counter() - started
 
         worlds.give_back, self.loop.hand_over_video = keep_final, timed_hand_over
-        self.versions: dict[str, int] = {}
+        self.versions: dict[tuple[str, str], int] = {}
         runner.zygote.ensure_running()
 
     def queue_episode(self, cell: str, source: str, seed: int) -> None:
         with transaction(self.sessions) as session:
-            if cell not in self.versions:
-                self.versions[cell] = submit(session, ADMIN, cell, source)[0].id
-            create_dev_run(session, ADMIN, self.versions[cell], [seed])
+            if (cell, source) not in self.versions:
+                self.versions[cell, source] = submit(session, ADMIN, cell, source)[0].id
+            create_dev_run(session, ADMIN, self.versions[cell, source], [seed])
 
     def claim(self) -> tuple[queue.Job, float]:
         started = time.perf_counter()
@@ -226,13 +228,15 @@ class Stack:
 
 def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int]) -> dict:
     measured = {mode: [] for mode in MODES}
+    camera = builtin.task_by_id(cell.rsplit(".", 2)[0]).cameras[0]
     for seed in [WARM_UP_SEED, *seeds]:
         runs = {}
-        stack.queue_episode(cell, source, seed)
+        program = WARM_UP.replace("CAMERA", repr(camera)) if seed == WARM_UP_SEED else source
+        stack.queue_episode(cell, program, seed)
         job, claimed = stack.claim()
         runs["direct"] = direct_episode(direct_worlds, spec_for(job))
         runs["stack, video off"] = stack.episode(job, claimed, video=False)
-        stack.queue_episode(cell, source, seed)
+        stack.queue_episode(cell, program, seed)
         job, claimed = stack.claim()
         runs["stack, video on"] = stack.episode(job, claimed, video=True)
         reference = runs["direct"]
@@ -308,9 +312,7 @@ def main() -> None:
 
 
 def cell_backend(cell: str) -> str:
-    from server.catalog.builtin import backend_of, task_by_id
-
-    return backend_of(task_by_id(cell.rsplit(".", 2)[0]))
+    return builtin.backend_of(builtin.task_by_id(cell.rsplit(".", 2)[0]))
 
 
 if __name__ == "__main__":

@@ -7,12 +7,14 @@ import pytest
 
 from core.blobs import BlobStore
 from core.database import transaction
+from sandbox import jail
+from server.catalog.builtin import DEFAULT_BUDGETS
 from core.models.runs import Episode, EpisodeState
 from tests.conftest import episode_spec
 from tests.test_worker import ORDINARY, drain, episodes, queue_run, worker  # noqa: F401  (worker: a fixture)
 from worker import video
 from worker.backends import make_backend
-from worker.episode import DEFAULT_LIMITS, EpisodeRunner
+from worker.episode import EpisodeRunner
 from worker.main import WorkerLoop
 from worker.video_worker import VideoWorker
 from worker.worlds import Worlds, world_key
@@ -151,8 +153,8 @@ def test_the_next_episodes_jailed_child_is_forked_between_episodes(worker, sessi
     run_id = queue_run(sessions, ORDINARY, [51, 52, 53])
     assert drain(worker) == 3
     assert [(e.exit_reason, e.output) for e in episodes(sessions, run_id)] == [("returned", "0.09\n")] * 3
-    limits, spare = worker.runner._spare  # waiting in its jail for the next episode's program
-    assert spare.returncode is None and limits == DEFAULT_LIMITS
+    limits, spare = worker.runner._spare  # waiting in its jail for the next episode's program, under its limits
+    assert spare.returncode is None and limits == jail.Limits(cpu_seconds=int(DEFAULT_BUDGETS["wall_seconds"]) + 5)
     other = queue_run(sessions, ORDINARY, [54])
     with transaction(sessions) as session:  # an episode with other limits forks a child of its own
         cell = session.get(Episode, episodes(sessions, other)[0].id).run.cell

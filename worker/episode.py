@@ -31,7 +31,6 @@ DEFAULT_WALL_SECONDS = 300.0
 HELLO_SECONDS = 10.0  # from fork to the child's first message
 MAX_ERROR_CHARS = 20_000
 MAX_VERDICTS = 256
-DEFAULT_LIMITS = jail.Limits(cpu_seconds=int(DEFAULT_WALL_SECONDS) + 5)  # an episode's with the default budgets
 
 
 class IntegrityError(Exception):
@@ -85,6 +84,7 @@ class EpisodeRunner:
         self._last: tuple | None = None  # the last episode's (world, its key, its recorder), until settled
         self._verdicts: OrderedDict[str, static_check.Verdict] = OrderedDict()  # by source sha256
         self._spare: tuple[jail.Limits, ProgramProcess] | None = None  # the next episode's child (prepare)
+        self._limits: jail.Limits | None = None  # the last episode's: most likely the next one's (a run's budgets)
 
     @property
     def profile(self) -> list[str]:
@@ -99,12 +99,13 @@ class EpisodeRunner:
         self.zygote.close()
 
     def prepare(self) -> None:
-        """Fork the next episode's jailed child now, between episodes: it says hello and waits in its jail,
-        having run no program byte, for the source (an episode with other limits forks its own)."""
-        if self._spare is not None:
+        """Fork the next episode's jailed child now, between episodes, under the last episode's limits: it says
+        hello and waits in its jail, having run no program byte, for the source (an episode under other
+        limits forks its own)."""
+        if self._spare is not None or self._limits is None:
             return
         try:
-            self._spare = (DEFAULT_LIMITS, self.zygote.spawn(DEFAULT_LIMITS))
+            self._spare = (self._limits, self.zygote.spawn(self._limits))
         except Exception as exc:  # the episode will fork its own (and fail as infrastructure if it cannot)
             log.warning("no spare jailed child: %s: %s", type(exc).__name__, exc)
 
@@ -222,6 +223,7 @@ class EpisodeRunner:
         limits = jail.Limits(cpu_seconds=int(wall_seconds) + 5,
                              memory_mib=int(spec.budgets.get("memory_mib", jail.Limits.memory_mib)))
         spawning = time.monotonic()
+        self._limits = limits
         program, spared = self._child(limits)
         try:
             try:

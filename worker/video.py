@@ -9,7 +9,8 @@ browser. Frames come every FRAME_INTERVAL_S of simulated time (5 a second), 160x
 plays at the episode's own pace. A frame costs ~10-20 ms of llvmpipe rendering whatever its size
 (drawing dominates, not pixels), ten times a Meta-World control step; so during the episode only the
 simulator's pose state is copied at those instants (microseconds), and the frames are drawn from the
-copies and encoded after the episode's result is recorded (the worker then attaches the video to it).
+copies and encoded after the episode's result is recorded, in the worker's video process
+(worker/video_worker.py), and the worker then attaches the video to the result.
 ENCORE_EPISODE_MEDIA=false turns recording off.
 
 Also a task's start frame (`start_frame`), which a worker renders for the dashboard (worker/start_frames.py).

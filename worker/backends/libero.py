@@ -297,6 +297,13 @@ class LiberoBackend(Backend):
         self.snapshot_sha256: str | None = None
         self.reset_to(seed)
 
+    resettable = True
+
+    def reset(self, seed: int, horizon: int) -> None:
+        """What the constructor does, on this object: the task's LiveEnv (kept, or rebuilt if it was let go
+        of) reset by state to the seed's."""
+        self.__init__(self.env_name, seed, horizon=horizon, cameras=self.cameras, scene={})
+
     # --- episodes start here -------------------------------------------------------------------
     def reset_to(self, seed: int) -> None:
         live = self.live
