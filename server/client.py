@@ -22,10 +22,12 @@ class ApiFailure(Exception):
 
 
 class ApiClient:
-    def __init__(self, url: str, key: str | None, timeout: float = 30.0):
+    def __init__(self, url: str, key: str | None, timeout: float = 30.0, http: httpx.Client | None = None):
+        """`http`: an httpx client already pointed at {url}/api/v1 with the key (tests pass the app's
+        TestClient); by default one is made."""
         headers = {"Authorization": f"Bearer {key}"} if key else {}
         self.url = url.rstrip("/")
-        self._http = httpx.Client(base_url=f"{self.url}/api/v1", headers=headers, timeout=timeout)
+        self._http = http or httpx.Client(base_url=f"{self.url}/api/v1", headers=headers, timeout=timeout)
 
     def close(self) -> None:
         self._http.close()

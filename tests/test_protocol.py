@@ -17,6 +17,7 @@ from server.agents import service as agents
 from server.agents.tools import CellTools
 from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from server.catalog import development
+from server.client import ApiClient
 from core.database import transaction
 from core.models.programs import ProgramVersion
 from core import queue
@@ -117,10 +118,9 @@ def test_nor_in_the_event_stream_or_the_dashboard(client, keys, finished):
 def test_nor_in_the_development_tools(client, keys, sessions, frame_sha, monkeypatch):
     """The tools the built-in loop and MCP serve, over this app, with the agent's key."""
     monkeypatch.setattr("server.agents.tools.POLL_SECONDS", 0.05)
-    tools = CellTools("http://testserver", keys["agent"], PICK_PLACE_CELL)
-    tools.http = client
     client.base_url = "http://testserver/api/v1"
     client.headers.update(auth(keys["agent"]))
+    tools = CellTools("http://testserver", keys["agent"], PICK_PLACE_CELL, api=ApiClient("http://testserver", keys["agent"], http=client))
     submitted = json.loads(tools.call("submit_program", {"source": GOOD})[0]["text"])
     assert submitted["version"] == f"{PICK_PLACE_CELL}@1"
     worker = threading.Thread(target=lambda: (time.sleep(0.3), finish_all(sessions, frame_sha)))
@@ -236,10 +236,9 @@ def test_the_budget_rule_holds_for_the_built_in_loop_too(client, keys, sessions)
         agent_id = agent.id
     claimed = agents.claim(sessions, "runner", 60)
     assert claimed[0] == agent_id
-    tools = CellTools("http://testserver", claimed[1], PICK_PLACE_CELL)
-    tools.http = client
     client.base_url = "http://testserver/api/v1"
     client.headers.update(auth(claimed[1]))
+    tools = CellTools("http://testserver", claimed[1], PICK_PLACE_CELL, api=ApiClient("http://testserver", claimed[1], http=client))
     version = json.loads(tools.call("submit_program", {"source": GOOD})[0]["text"])["version"]
     with pytest.raises(Exception, match="development episode budget"):
         tools.call("run_development", {"version": version, "seeds": "51-52"})

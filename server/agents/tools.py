@@ -95,9 +95,10 @@ def image(data: bytes, media_type: str = "image/png") -> dict:
 
 
 class CellTools:
-    def __init__(self, url: str, key: str, cell: str, limits: dict | None = None, timeout: float = 120.0):
+    def __init__(self, url: str, key: str, cell: str, limits: dict | None = None, timeout: float = 120.0,
+                 api: ApiClient | None = None):
         self.cell = cell
-        self.api = ApiClient(url, key, timeout=timeout)
+        self.api = api or ApiClient(url, key, timeout=timeout)
         self.limits = limits or {}
         self.versions_submitted = 0
         self.dev_episodes = 0
