@@ -168,6 +168,11 @@ def test_the_dashboard_in_a_browser(live, tmp_path, pick_place_demos):
 
             # while the band runs: an episode and its video, the version and its diff, a pack, the workers
             page.goto(f"{url}/runs/{run_id}/episodes/51")
+            for _ in range(60):  # the video is drawn in the worker's video process after the result: wait for it
+                if page.locator("#episode-video").count():
+                    break
+                time.sleep(1)
+                page.reload()
             wait_for(page, "document.getElementById('episode-video').readyState >= 2", 20)
             page.evaluate("document.getElementById('episode-video').play()")
             wait_for(page, "document.getElementById('episode-video').currentTime > 0.3", 20)
