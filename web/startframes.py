@@ -32,8 +32,11 @@ class FrameSpec:
 
 
 def axes(task: Task, cells: list[Cell]) -> dict[str, FrameSpec]:
-    """The axes among `cells` (those the caller sees) of this task, each with what its start frame shows."""
+    """The axes among `cells` (those the caller sees) of this task, each with what its start frame shows. A
+    task judged by a person (the rig) has none: no renderer draws its scene, an operator arranges it."""
     out: dict[str, FrameSpec] = {}
+    if task.judge == "human":
+        return out
     order = {"stock": 0, "pos": 1, "task": 2}
     for cell in sorted((c for c in cells if c.task_id == task.id), key=lambda c: (order.get(c.axis, 9), c.dev_seed_lo)):
         if cell.axis not in out:
