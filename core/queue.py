@@ -47,10 +47,17 @@ class Job:
     sha256: str
 
 
+# A sealed band goes ahead of development, but not forever: serving a sealed episode dates its cell this
+# far back, so a development cell that has waited longer than this is served first.
+SEALED_HEAD_START = timedelta(seconds=60)
+
+
 def fair_share() -> tuple:
     """The claim's order between cells: round-robin, the cell served least recently first (a cell never
-    served before first of all), so that one agent's runs cannot keep another's, or a sealed band, waiting.
-    Within a cell, episodes go by id (a sealed band's ids are in a secret random order)."""
+    served before first of all), so that one agent's runs cannot keep another's waiting; a sealed band's
+    cell counts as served SEALED_HEAD_START earlier than it was, so a band released like a leaderboard
+    result is not spread thin among many agents' development runs. Within a cell, episodes go by id (a
+    sealed band's ids are in a secret random order)."""
     return (Cell.last_served_at.asc().nulls_first(),)
 
 
@@ -86,8 +93,10 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
         ).first()
         if row is None:
             return None
-        served = select(Run.cell_id).join(Episode, Episode.run_id == Run.id).where(Episode.id == row.id)
-        session.execute(update(Cell).where(Cell.id == served.scalar_subquery()).values(last_served_at=now))
+        cell_id, kind = session.execute(select(Run.cell_id, Run.kind).join(Episode, Episode.run_id == Run.id)
+                                        .where(Episode.id == row.id)).one()
+        served_at = now - SEALED_HEAD_START if kind == "sealed" else now
+        session.execute(update(Cell).where(Cell.id == cell_id).values(last_served_at=served_at))
         session.execute(update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
         return _job(session, row.id, row.attempt, owner)
 

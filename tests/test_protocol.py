@@ -9,6 +9,7 @@ import json
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
+from datetime import timedelta
 
 import pytest
 from sqlalchemy import func, select
@@ -18,7 +19,8 @@ from server.agents.tools import CellTools
 from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from server.catalog import development
 from server.client import ApiClient
-from core.database import transaction
+from core.database import transaction, utcnow
+from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
 from core import queue
 from core.models.runs import Episode, Run
@@ -210,7 +212,7 @@ def test_no_verification_loop_and_the_queue_cap(client, keys, sessions):
     assert noverify["development"]["episodes"]["budget"] == 0  # the catalog's ablation arm
 
 
-def test_the_queue_serves_cells_round_robin_and_does_not_starve_a_sealed_band(client, keys, sessions):
+def test_the_queue_serves_cells_round_robin_and_a_sealed_band_first_within_its_head_start(client, keys, sessions):
     admin = auth(keys["admin"])
     cells = [PICK_PLACE_CELL, "mw.drawer-open.stock.k0", "mw.door-open.stock.k0"]
     for cell in cells[:2]:  # two agents queue runs, the first a long one before the second
@@ -225,7 +227,17 @@ def test_the_queue_serves_cells_round_robin_and_does_not_starve_a_sealed_band(cl
         job = queue.claim(sessions, "w", 30)
         with sessions() as session:
             served.append(session.get(Run, job.run_id).cell_id)
-    assert served == cells * 3, served
+    # each cell once in turn; then the sealed band, whose cell counts as served a minute earlier
+    assert served == cells + [cells[2]] * 6, served
+    with transaction(sessions) as session:  # the development cells have now waited longer than the head start
+        for cell in cells[:2]:
+            session.get(Cell, cell).last_served_at = utcnow() - queue.SEALED_HEAD_START - timedelta(seconds=5)
+    then = []
+    for _ in range(3):
+        job = queue.claim(sessions, "w", 30)
+        with sessions() as session:
+            then.append(session.get(Run, job.run_id).cell_id)
+    assert then == cells, then  # round-robin again: a sealed band cannot keep development waiting for long
 
 
 def test_the_budget_rule_holds_for_the_built_in_loop_too(client, keys, sessions):
