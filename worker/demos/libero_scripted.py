@@ -58,7 +58,7 @@ PUSH_LEAN_RAD = math.radians(30)  # the fingers point down and back under the ha
 HAND_ROOM_M = 0.05  # the hand's half-depth and a margin: closer to a wall than this, a pushing hand leans
 PUSH_HEIGHT_M = 0.02  # the tool point above the pushed object's bottom
 KNOB_TURN_RAD = 1.0  # LIBERO's flat stove is on from 0.5 rad; its range ends at 2.1
-SPOT_MARGIN_M = 0.015  # a set-down spot's clearance around the object's footprint
+SPOT_MARGIN_M = 0.01  # a set-down spot's clearance around the object's footprint
 REACH_M = (0.40, 0.70)  # from the base's axis: where a set-down spot may be
 TABLES = ("main_table", "kitchen_table", "living_room_table", "study_table", "floor")
 DRAWER_REGION = re.compile(r"cabinet_\d+_(top|middle|bottom)_region$")
@@ -428,7 +428,7 @@ def _free_spot(b: LiberoBackend, scene: _Scene, name: str, avoid: tuple[np.ndarr
                 boxes.append(scene.object_box(other))
             except (ValueError, AttributeError):
                 continue
-    steps = np.arange(-0.20, 0.2001, 0.02)
+    steps = np.arange(-0.25, 0.2501, 0.01)
     offsets = sorted(((dx, dy) for dx in steps for dy in steps), key=lambda o: math.hypot(*o))
     for dx, dy in offsets:
         spot = centre + (dx, dy)
