@@ -48,6 +48,26 @@ def test_every_task_whose_cells_draw_on_demonstrations_gets_one_record_job_once(
     assert queue_recordings(sessions) == []  # pending: not queued twice
 
 
+def test_two_servers_starting_at_once_queue_each_task_once(sessions):
+    import threading
+
+    results, start = [], threading.Barrier(2)
+
+    def start_server():
+        start.wait()
+        results.append(queue_recordings(sessions))
+
+    threads = [threading.Thread(target=start_server) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert min(len(r) for r in results) == 0 and max(len(r) for r in results) > 0
+    with sessions() as session:
+        tasks = list(session.scalars(select(Job.task_id).where(Job.kind == JobKind.RECORD)))
+    assert len(tasks) == len(set(tasks))
+
+
 def test_while_its_packs_are_built_a_cell_says_so_and_waits(client, keys, sessions):
     queue_recordings(sessions, {"mw.pick-place"})
     admin = auth(keys["admin"])

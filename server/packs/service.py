@@ -9,13 +9,13 @@ import json
 import zipfile
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from core import jobs
 from core.blobs import BlobStore
 from core.models.jobs import Job, JobKind, JobState
-from core.models.catalog import Cell
+from core.models.catalog import Cell, Task
 from core.models.packs import Demonstration, Pack
 from core.packs import PACKS, building, packs_of, record_jobs  # noqa: F401  (packs_of: the catalog's brief lists them)
 from server.auth.service import Principal
@@ -97,6 +97,9 @@ def enqueue_builtin_recordings(session: Session, only: set[str] | None = None) -
     scripted demonstrations (the same seeds on every deployment) and ingests them as an upload would be.
     Idempotent; a failed job is tried again at the next start. `only`: these tasks alone."""
     drawing = {task_id for c in builtin.cells() for task_id in c.demo_tasks}
+    # Two servers starting at once on one database queue each task once: the second waits on these rows
+    # (a write, so that SQLite, which has no row locks, takes its database lock here too).
+    session.execute(update(Task).where(Task.id.in_(sorted(drawing))).values(horizon=Task.horizon))
     recorded = set(session.scalars(select(Demonstration.task_id).distinct()))
     pending = {job.task_id for job in building(session, sorted(drawing))}
     queued = []
