@@ -95,6 +95,11 @@ def test_verdicts_stay_sealed_until_the_last_trial_is_judged_then_all_are_releas
     for number in range(1, 11):
         assert client.post(f"{API}/cells/{CELL}/trials/{number}/confirm", headers=auth(rig_keys["admin"])).status_code == 200
         run_on_the_rig(sessions, number)
+        if number == 10:  # every episode has run, one verdict is missing: still sealed
+            run = client.get(f"{API}/runs/{sealed['id']}", headers=auth(rig_keys["admin"])).json()
+            assert run["successes"] is None
+            assert client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=auth(rig_keys["admin"])).status_code == 404
+            assert not band(client, rig_keys["admin"])["released"]
         assert judge(client, rig_keys["judge"], number, number % 2 == 1, NOTE_MARKER).status_code == 200
         if number < 10:  # sealed to everyone, the judge included, through the band, the run and the board
             for key in ("admin", "judge"):

@@ -31,8 +31,11 @@ INFRASTRUCTURE_NOTE = "the worker failed (not the program) on every attempt; the
 
 
 def released(run: Run) -> bool:
-    """Whether per-episode outcomes of this run may be shown at all."""
-    return run.kind != "sealed" or run.finished_at is not None
+    """Whether per-episode outcomes of this run may be shown at all. A human-judged band (the rig's) is
+    released once every trial has run and been judged."""
+    if run.kind != "sealed":
+        return True
+    return run.finished_at is not None and (run.cell.task.judge != "human" or run.judged_at is not None)
 
 
 def shows_success(principal: Principal, run: Run) -> bool:
