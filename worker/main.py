@@ -252,8 +252,11 @@ class WorkerLoop:
     def hand_over_video(self, job: queue.Job) -> None:
         """The episode's video is drawn and encoded in the video process once its result is recorded: off
         the episode's path, and off the worker's CPU where another one is idle."""
-        if self.videos is not None:
-            self.runner.hand_over_video(lambda model, recording: self.videos.submit(job, model, recording))
+        def submit(model, recording) -> None:
+            if self.videos is not None:
+                self.videos.submit(job, model, recording)
+
+        self.runner.hand_over_video(submit)  # and the episode's world is let go of, with or without a video
         self.attach_videos()
 
     def attach_videos(self, finished: list | None = None) -> None:
