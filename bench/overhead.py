@@ -274,6 +274,11 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
     print(f"  stack/direct, video off: {off / base:.3f} (target <= 1.05); the video with it on: "
           f"{worker_share:.1%} of an episode's time in the worker ({path:.1%} before the result; target <= 10%), "
           f"and {process_share:.1%} of it in CPU time of the video process (nice 19, on any idle CPU)")
+    simulator = statistics.median(m.parts["physics"] + m.parts["rendering"] for m in measured["direct"])
+    harness_only = statistics.median(m.wall - m.parts["physics"] - m.parts["rendering"]
+                                     for m in measured["stack, video off"])
+    print(f"  the same, with the simulator's own time (physics, rendering: the same work, the trajectories being "
+          f"equal) taken from the direct run: {(harness_only + simulator) / base:.3f}")
     direct, stacked = (_medians(measured[mode]) for mode in ("direct", "stack, video off"))
     print("  where the difference (video off) goes: "
           f"setup {stacked['setup'] - direct['setup']:+.3f} s (zygote fork, handshake), "
