@@ -7,6 +7,7 @@ from __future__ import annotations
 import pytest
 
 from core import queue
+from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from core.database import transaction
 from server.auth.service import create_key
 from tests.conftest import auth
@@ -45,13 +46,13 @@ def band(client, key):
     return response.json()
 
 
-def run_on_the_rig(sessions, seed: int) -> None:
+def run_on_the_rig(sessions, seed: int, initial_state: dict | None = None) -> None:
     job = queue.claim(sessions, "rig-worker", 30, backends=["rig"])
     assert job is not None and job.seed == seed and job.backend == "rig"
     assert queue.record_result(sessions, job, {
         "success": None, "exit_reason": "returned", "steps": 10, "sim_time": 0.5, "wall_time": 3.0,
         "calls": {}, "error": None, "output": "", "trace": [], "timing": {},
-        "environment": {"initial_state": {"arms": {}, "frames": {}}}})
+        "environment": {"initial_state": initial_state or {"arms": {}, "frames": {}}}})
 
 
 def judge(client, key, number, success=True, note=None):
@@ -146,3 +147,49 @@ def test_the_dashboard_shows_the_operator_the_next_trial_and_the_judge_a_form(cl
     assert "may not judge it" in client.get(f"/cells/{CELL}/trials").text
     client.cookies.set("encore_key", rig_keys["admin"])
     assert "human-judged" in client.get("/leaderboard").text
+
+
+def test_the_operator_sees_each_trials_recorded_initial_state_and_an_agent_only_once_released(
+        client, rig_keys, sealed, sessions, settings):
+    """The worker stores each camera's frame before the program (worker/episode.py _initial_state): the band
+    shows it, frame and arms, to the operator and the judge; the episode and its frames stay closed to the
+    agent until the band is released."""
+    sha = BlobStore(settings.data_dir).put(FRAMES, b"\xff\xd8 a jpeg of the arranged scene", FRAME_SUFFIX)
+    arms = {"robot0": {"joints": [0.1] * 6, "eef_pos": [0.3, 0.0, 0.2], "eef_rotvec": [0, 0, 0], "jaw_width": 0.04}}
+    recorded = {"arms": arms, "frames": {"cam_high": {"frame": sha, "shape": [256, 256, 3], "K": [[1, 0, 0]] * 3,
+                                                      "T_base_cam": [[1, 0, 0, 0]] * 4}}}
+    client.post(f"{API}/cells/{CELL}/trials/1/confirm", headers=auth(rig_keys["admin"]))
+    assert band(client, rig_keys["admin"])["trials"][0]["initial_state"] is None  # not run yet
+    run_on_the_rig(sessions, 1, recorded)
+    frame_url = f"{API}/cells/{CELL}/trials/1/frames/{sha}"
+    for key in ("admin", "judge"):
+        state = band(client, rig_keys[key])["trials"][0]["initial_state"]
+        assert state["arms"] == arms and state["frames"][0]["camera"] == "cam_high"
+        assert state["frames"][0]["frame"] == sha and state["frames"][0]["url"] == frame_url
+        got = client.get(frame_url, headers=auth(rig_keys[key]))
+        assert got.status_code == 200 and got.content.startswith(b"\xff\xd8")
+    other = "0" * 64
+    assert client.get(f"{API}/cells/{CELL}/trials/1/frames/{other}", headers=auth(rig_keys["admin"])).status_code == 404
+    for key in ("agent", "elsewhere"):  # not the cell's operators: nothing of the band, its frames or its episodes
+        assert client.get(frame_url, headers=auth(rig_keys[key])).status_code == 404
+        assert client.get(f"{API}/cells/{CELL}/trials", headers=auth(rig_keys[key])).status_code == 404
+    agent = auth(rig_keys["agent"])
+    assert client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=agent).status_code == 404
+    assert client.get(f"{API}/runs/{sealed['id']}/episodes/1/frames/{sha}", headers=agent).status_code == 404
+    client.cookies.set("encore_key", rig_keys["judge"])
+    page = client.get(f"/cells/{CELL}/trials")
+    assert "Initial states" in page.text and f"/cells/{CELL}/trials/1/frames/{sha}{FRAME_SUFFIX}" in page.text
+    assert "0.3000, 0.0000, 0.2000" in page.text
+    assert client.get(f"/cells/{CELL}/trials/1/frames/{sha}{FRAME_SUFFIX}").status_code == 200
+    client.cookies.set("encore_key", rig_keys["agent"])
+    assert client.get(f"/cells/{CELL}/trials/1/frames/{sha}{FRAME_SUFFIX}").status_code == 404
+    assert client.get(f"/runs/{sealed['id']}/episodes/1/frames/{sha}{FRAME_SUFFIX}").status_code == 404
+    client.cookies.clear()
+    judge(client, rig_keys["judge"], 1)
+    for number in range(2, 11):  # the rest of the band, then the agent sees the recorded state too
+        client.post(f"{API}/cells/{CELL}/trials/{number}/confirm", headers=auth(rig_keys["admin"]))
+        run_on_the_rig(sessions, number)
+        judge(client, rig_keys["judge"], number)
+    episode = client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=agent).json()
+    assert episode["initial_state"] == recorded and episode["environment"] is None
+    assert client.get(f"{API}/runs/{sealed['id']}/episodes/1/frames/{sha}", headers=agent).status_code == 200

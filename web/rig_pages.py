@@ -7,12 +7,16 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Form, Request
-from fastapi.responses import RedirectResponse
+from fastapi.responses import FileResponse, RedirectResponse
 
+from core.blobs import FRAME_SUFFIX, FRAMES
+from server.errors import NotFound
 from server.params import MAX_INT
+from server.runs.visibility import visible_initial_frame
 from server.trials import service as trials
 from server.trials.schemas import band_out
 from web.access import acting, page, signed_in
+from web.common import blob_store
 from web.html import Safe, badge, definition, esc, form, link, outcome_badge, page as html_page, section, table, when
 
 router = APIRouter()
@@ -23,7 +27,7 @@ router = APIRouter()
 def band_page(cell_id: str, request: Request):
     with signed_in(request) as (session, principal):
         found = trials.band(session, principal, cell_id)
-        out = band_out(found)
+        out = band_out(found, principal)
         is_judge = principal.role == "judge"
         barred = is_judge and trials.developed_by(session, found.cell, principal.key_id)
         body = definition([("cell", link(f"/cells/{cell_id}", cell_id)), ("sealed run", link(f"/runs/{out.run}",
@@ -38,6 +42,11 @@ def band_page(cell_id: str, request: Request):
                  _judge_form(cell_id, t) if is_judge and not barred and _runs_done(t) else ""]
                 for t in out.trials]
         body += section("Trials", table(["trial", "state", "episode", "confirmed", "judged", "verdict", "note", ""], rows))
+        recorded = [t for t in reversed(out.trials) if t.initial_state is not None]
+        if recorded:
+            body += section("Initial states", Safe("".join(_initial_state(cell_id, t) for t in recorded)),
+                            anchor="initial", note="What the harness recorded before each program started: every "
+                                                   "camera's frame and both arms' state (latest trial first).")
         return html_page(f"Trials of {cell_id}", body, principal, crumbs=[("/cells", "cells"),
                                                                         (f"/cells/{cell_id}", cell_id)])
 
@@ -55,6 +64,27 @@ def _next(cell_id: str, out) -> Safe:
                 "records every camera's frame and both arms' state before the program starts.</p>") + \
         form(f"/cells/{cell_id}/trials/{out.next}/confirm", "", f"Scene arranged: run trial {out.next}",
              confirm=f"Is the scene of trial {out.next} arranged and the rig clear of people?")
+
+
+def _initial_state(cell_id: str, trial) -> str:
+    cells = []
+    for f in trial.initial_state.frames:
+        caption = esc(f.camera)
+        if f.frame:
+            src = esc(f"/cells/{cell_id}/trials/{trial.number}/frames/{f.frame}{FRAME_SUFFIX}")
+            cells.append(f'<figure><a href="{src}"><img src="{src}" width="160" height="160" loading="lazy" '
+                         f'alt="trial {trial.number} {caption}"></a><figcaption>{caption}</figcaption></figure>')
+        else:
+            cells.append(f'<figure class="missing"><div>not stored</div><figcaption>{caption}</figcaption></figure>')
+    rows = [[esc(arm), _numbers(s.get("joints")), _numbers(s.get("eef_pos")), _numbers(s.get("eef_rotvec")),
+             _numbers([s["jaw_width"]]) if s.get("jaw_width") is not None else ""]
+            for arm, s in sorted(trial.initial_state.arms.items())]
+    return (f'<h3 id="initial-{trial.number}">Trial {trial.number}</h3><div class="gallery">{"".join(cells)}</div>'
+            + str(table(["arm", "joints (rad)", "tool position (m)", "tool rotation (rotvec)", "jaw width (m)"], rows)))
+
+
+def _numbers(values) -> str:
+    return esc(", ".join(f"{float(v):.4f}" for v in values or []))
 
 
 def _runs_done(trial) -> bool:
@@ -83,3 +113,16 @@ def judge_trial(cell_id: str, number: int, request: Request, success: Annotated[
     with acting(request) as (session, principal):
         trials.judge(session, principal, cell_id, min(max(number, 0), MAX_INT), success, note.strip() or None)
     return RedirectResponse(f"/cells/{cell_id}/trials", status_code=303)
+
+
+@router.get("/cells/{cell_id}/trials/{number}/frames/{name}")
+@page
+def initial_frame(cell_id: str, number: int, name: str, request: Request):
+    with signed_in(request) as (session, principal):
+        found = trials.band(session, principal, cell_id)
+        episode = trials.episode_of(found, min(max(number, 0), MAX_INT))
+        sha = name.removesuffix(FRAME_SUFFIX)
+        path = blob_store(request).path(FRAMES, sha, FRAME_SUFFIX)
+        if not visible_initial_frame(principal, found.run, episode, sha) or not path.exists():
+            raise NotFound(f"trial {number} of {cell_id} has no initial frame {sha[:16]}")
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=31536000, immutable"})

@@ -40,6 +40,9 @@ class EpisodeDetail(EpisodeOut):
     trace: list | None = None
     environment: dict | None = None
     timing: dict | None = None
+    initial_state: dict | None = Field(
+        default=None, description="a rig episode's record before its program started: each arm's state and each "
+                                  "camera's frame (sha256, intrinsics K, extrinsics T_base_cam)")
     video: str | None = Field(default=None, description="sha256 of the episode's video (WebM) from a scene camera "
                                                      "(admins only)")
     finished_at: datetime | None = None

@@ -8,6 +8,9 @@ an episode with `visible_episode`.
   agent sees what its program did (how it ended, steps, calls, the trace, its printed output and its own
   traceback) and nothing derived from the predicate: no success field, no success counts, and exit reasons
   only from AGENT_EXIT_REASONS (a legacy "success" ending reads "ended").
+- A rig trial's initial state (every camera's frame and the arms' state, recorded before the program
+  started) is shown to the cell's operators (admins and its judges) at once, and to anyone else who may
+  see the run once it is released; never to an agent before that.
 - Server internals are for admins: scene-camera videos, the simulator versions and jail profile, and the
   text of infrastructure failures (worker names, hosts, tracebacks of trusted code). An agent is told only
   that the worker failed.
@@ -38,6 +41,31 @@ def released(run: Run) -> bool:
     return run.finished_at is not None and (run.cell.task.judge != "human" or run.judged_at is not None)
 
 
+def is_operator(principal: Principal, cell_id: str) -> bool:
+    """Whether the caller runs a human-judged cell's trials: an admin, or a judge key of that cell."""
+    return principal.is_admin or (principal.role == "judge" and principal.can_see(cell_id))
+
+
+def shows_initial_state(principal: Principal, run: Run) -> bool:
+    """Whether the caller may see the initial state the harness recorded for this run's episodes."""
+    return is_operator(principal, run.cell_id) or released(run)
+
+
+def initial_state(episode: Episode) -> dict | None:
+    """The rig's record before the program started ({"arms": ..., "frames": {camera: {"frame": sha256, ...}}})."""
+    return (episode.environment or {}).get("initial_state")
+
+
+def initial_frames(episode: Episode) -> set[str]:
+    frames = (initial_state(episode) or {}).get("frames") or {}
+    return {f["frame"] for f in frames.values() if f.get("frame")}
+
+
+def visible_initial_frame(principal: Principal, run: Run, episode: Episode, sha256: str) -> bool:
+    """Whether the caller may fetch this frame of the episode's recorded initial state."""
+    return shows_initial_state(principal, run) and sha256 in initial_frames(episode)
+
+
 def shows_success(principal: Principal, run: Run) -> bool:
     """Whether the caller may see the benchmark's success predicate for this run's episodes."""
     if run.kind == "sealed":
@@ -63,6 +91,7 @@ def visible_episode(principal: Principal, run: Run, episode: Episode) -> Episode
         **_summary(principal, run, episode), run=run.id, output=episode.output,
         trace=episode.trace if success else _agent_trace(episode.trace),
         environment=episode.environment if admin else None, timing=episode.timing,
+        initial_state=initial_state(episode) if shows_initial_state(principal, run) else None,
         video=episode.video if admin else None, finished_at=episode.finished_at,
         infrastructure=[dict(e) for e in episode.infra_errors or []] if admin else None,
     )
@@ -116,5 +145,8 @@ def visible_run(principal: Principal, run: Run) -> RunOut:
 
 def visible_frame(principal: Principal, run: Run, episode: Episode, sha256: str) -> bool:
     """Whether the caller may fetch this captured frame: one its program's trace lists (what the program
-    itself sensed), of a run whose outcomes are shown. Scene-camera videos are another matter (admins)."""
+    itself sensed), of a run whose outcomes are shown, or one of its recorded initial state to those who may
+    see that. Scene-camera videos are another matter (admins)."""
+    if visible_initial_frame(principal, run, episode, sha256):
+        return True
     return released(run) and any(entry.get("frame") == sha256 for entry in episode.trace or [])

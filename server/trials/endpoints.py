@@ -2,29 +2,35 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path
+from fastapi import APIRouter, Path, Request
+from fastapi.responses import FileResponse
+
+from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 
 from server.dependencies import PrincipalDep, SessionDep
+from server.errors import NotFound
 from server.openapi import errors
 from server.params import MAX_INT
+from server.runs.visibility import visible_initial_frame
 from server.trials import service
 from server.trials.schemas import BandOut, JudgmentIn, band_out
 
 router = APIRouter(tags=["trials"])
 Number = Annotated[int, Path(ge=0, le=MAX_INT, description="a trial's number (its episode's seed)")]
+FrameSha = Annotated[str, Path(pattern=r"^[0-9a-f]{64}$", description="a frame's sha256, as the initial state lists it")]
 
 
 @router.get("/cells/{cell_id}/trials", response_model=BandOut, responses=errors(404))
 def get_band(cell_id: str, session: SessionDep, principal: PrincipalDep):
     """A human-judged cell's sealed band, trial by trial (admins and the cell's judges)."""
-    return band_out(service.band(session, principal, cell_id))
+    return band_out(service.band(session, principal, cell_id), principal)
 
 
 @router.post("/cells/{cell_id}/trials/{number}/confirm", response_model=BandOut, responses=errors(404, 409, 422))
 def confirm(cell_id: str, number: Number, session: SessionDep, principal: PrincipalDep):
     """The operator has arranged the trial's scene: its episode is queued for the rig."""
     service.confirm(session, principal, cell_id, number)
-    return band_out(service.band(session, principal, cell_id))
+    return band_out(service.band(session, principal, cell_id), principal)
 
 
 @router.post("/cells/{cell_id}/trials/{number}/judgment", response_model=BandOut,
@@ -32,4 +38,18 @@ def confirm(cell_id: str, number: Number, session: SessionDep, principal: Princi
 def judge(cell_id: str, number: Number, body: JudgmentIn, session: SessionDep, principal: PrincipalDep):
     """A judge marks a trial that has run (once). A key that developed or froze the cell may not (403)."""
     service.judge(session, principal, cell_id, number, body.success, body.note)
-    return band_out(service.band(session, principal, cell_id))
+    return band_out(service.band(session, principal, cell_id), principal)
+
+
+@router.get("/cells/{cell_id}/trials/{number}/frames/{sha256}", response_class=FileResponse,
+            responses={200: {"content": {"image/jpeg": {}}, "description": "a camera's frame before the program (RGB)"},
+                       **errors(404, 422)})
+def get_initial_frame(cell_id: str, number: Number, sha256: FrameSha, request: Request, session: SessionDep,
+                      principal: PrincipalDep):
+    """A frame of the trial's recorded initial state, by the sha256 its `initial_state` lists."""
+    found = service.band(session, principal, cell_id)
+    episode = service.episode_of(found, number)
+    path = BlobStore(request.app.state.settings.data_dir).path(FRAMES, sha256, FRAME_SUFFIX)
+    if not visible_initial_frame(principal, found.run, episode, sha256) or not path.exists():
+        raise NotFound(f"trial {number} of {cell_id} has no initial frame {sha256[:16]}")
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=31536000, immutable"})

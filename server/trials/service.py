@@ -26,6 +26,7 @@ from core.models.runs import Episode, EpisodeState, Run
 from core.models.trials import Trial, TrialState
 from server.auth.service import Principal
 from server.errors import Conflict, Forbidden, Invalid, NotFound
+from server.runs.visibility import is_operator
 
 MAX_NOTE_CHARS = 2000
 
@@ -63,7 +64,7 @@ def open_band(session: Session, run: Run) -> None:
 
 
 def _operator(principal: Principal, cell_id: str) -> None:
-    if not (principal.is_admin or (principal.role == "judge" and principal.can_see(cell_id))):
+    if not is_operator(principal, cell_id):
         raise NotFound(f"cell {cell_id!r} has no trials for this key")
 
 
@@ -90,6 +91,11 @@ def _trial(found: Band, number: int) -> Trial:
             return trial
     raise NotFound(f"cell {found.cell.id} has no trial {number}; its band is "
                    f"{found.trials[0].number}-{found.trials[-1].number}")
+
+
+def episode_of(found: Band, number: int) -> Episode:
+    """The episode of trial `number` (404 for a number outside the band)."""
+    return found.episodes[_trial(found, number).number]
 
 
 def confirm(session: Session, principal: Principal, cell_id: str, number: int) -> Trial:
