@@ -321,7 +321,7 @@ def test_the_demonstrator_has_a_script_for_every_stock_task_of_the_three_suites(
     "libero_spatial:7",  # the bowl on the stove (a development state's objects on fixtures)
     "libero_goal:2",  # the wine bottle on top of the cabinet (carried over the cabinet and the rack)
     "libero_goal:3",  # open the top drawer and put the bowl inside (the bowl is moved from under it first)
-    "libero_goal:5",  # push the plate to the front of the stove (3 of 7 development seeds from 1000)
+    "libero_goal:5",  # push the plate to the front of the stove (5 of seeds 1000-1005)
     "libero_goal:7",  # turn on the stove (the knob twisted)
     "libero_goal:9",  # the wine bottle on the rack (laid along its top shelf)
 ])
