@@ -4,12 +4,16 @@ verdict; then released at once, and the leaderboard says the cell was judged by 
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from core import queue
 from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from core.database import transaction
 from server.auth.service import create_key
+from server.cli import main as cli
+from server.client import ApiClient
 from tests.conftest import auth
 
 API = "/api/v1"
@@ -193,3 +197,41 @@ def test_the_operator_sees_each_trials_recorded_initial_state_and_an_agent_only_
     episode = client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=agent).json()
     assert episode["initial_state"] == recorded and episode["environment"] is None
     assert client.get(f"{API}/runs/{sealed['id']}/episodes/1/frames/{sha}", headers=agent).status_code == 200
+
+
+def test_the_cli_lists_confirms_and_judges_trials(client, rig_keys, sealed, sessions, monkeypatch, capsys):
+    """`encore trials` over this app (server/client.py's ApiClient on the test client), as the operator and the judge."""
+    def client_from(args, timeout=30.0):
+        client.base_url = "http://testserver/api/v1"
+        client.headers["Authorization"] = f"Bearer {args.key}"
+        return ApiClient("http://testserver", args.key, http=client)
+
+    monkeypatch.setattr(cli, "client_from", client_from)
+
+    def encore(*argv) -> tuple[int, str, str]:
+        code = cli.main(list(argv))
+        out, err = capsys.readouterr()
+        return code, out, err
+
+    admin, judge_key = ("--key", rig_keys["admin"]), ("--key", rig_keys["judge"])
+    code, out, _ = encore("trials", CELL, *admin)
+    assert code == 0 and "0 of 10 judged" in out and f"encore trials confirm {CELL} 1" in out
+    code, _, err = encore("trials", "confirm", CELL, "2", *admin)
+    assert code == 1 and "409" in err and "trial 1 comes first" in err
+    code, _, err = encore("trials", "confirm", CELL, "one", *admin)
+    assert code == 1 and "an integer" in err
+    code, out, _ = encore("trials", "confirm", CELL, "1", *admin)
+    assert code == 0 and "trial 1 of" in out and "queued for the rig" in out and "trial 1 is under way" in out
+    run_on_the_rig(sessions, 1)
+    code, _, err = encore("trials", "judge", CELL, "1", *judge_key)
+    assert code == 1 and "--success or --failure" in err
+    code, _, err = encore("trials", "judge", CELL, "1", "--success", *admin)
+    assert code == 1 and "403" in err and "only a judge key" in err
+    code, out, _ = encore("trials", "judge", CELL, "1", "--failure", "--note", NOTE_MARKER, *judge_key)
+    assert code == 0 and "judged: failure" in out and "1 of 10 judged" in out and NOTE_MARKER not in out
+    code, out, _ = encore("trials", CELL, "--json", *judge_key)
+    listed = json.loads(out)
+    assert code == 0 and listed["judged"] == 1 and listed["trials"][0]["state"] == "judged"
+    assert listed["trials"][0]["success"] is None  # sealed until the band is complete
+    code, _, err = encore("trials", CELL, "--success", *admin)
+    assert code == 1 and "go with" in err

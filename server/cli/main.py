@@ -324,6 +324,60 @@ def cmd_seal(args) -> None:
     _print_run(run, args.json)
 
 
+TRIALS_USAGE = ("encore trials CELL | encore trials confirm CELL N | "
+                "encore trials judge CELL N --success|--failure [--note TEXT]")
+
+
+def cmd_trials(args) -> None:
+    """A human-judged cell's sealed band (GET /cells/{cell}/trials), confirming a trial's scene (POST
+    .../trials/{n}/confirm) and a judge's verdict (POST .../trials/{n}/judgment)."""
+    words = args.words
+    if len(words) == 1 and words[0] not in ("confirm", "judge"):
+        if args.verdict is not None or args.note is not None:
+            raise CliError("--success, --failure and --note go with: encore trials judge CELL N")
+        band = client_from(args).get(f"/cells/{words[0]}/trials")
+    elif len(words) == 3 and words[0] in ("confirm", "judge"):
+        action, cell, number = words[0], words[1], _trial_number(words[2])
+        if action == "confirm":
+            if args.verdict is not None or args.note is not None:
+                raise CliError("--success, --failure and --note go with judge, not confirm")
+            band = client_from(args).post(f"/cells/{cell}/trials/{number}/confirm")
+        else:
+            if args.verdict is None:
+                raise CliError("a verdict is needed: --success or --failure")
+            band = client_from(args).post(f"/cells/{cell}/trials/{number}/judgment",
+                                          json={"success": args.verdict, "note": args.note})
+        if not args.json:
+            print(f"trial {number} of {cell} " + ("confirmed: its episode is queued for the rig" if action == "confirm"
+                                                   else f"judged: {'success' if args.verdict else 'failure'}"))
+    else:
+        raise CliError(f"usage: {TRIALS_USAGE}")
+    _print_band(band, args.json)
+
+
+def _trial_number(word: str) -> int:
+    try:
+        return int(word)
+    except ValueError:
+        raise CliError(f"a trial's number is an integer, not {word!r}") from None
+
+
+def _print_band(band: dict, as_json: bool) -> None:
+    if as_json:
+        emit_json(band)
+        return
+    released = "released" if band["released"] else "sealed until every trial is judged"
+    print(f"cell {band['cell']}: sealed run {band['run']}, {band['judged']} of {band['size']} judged, {released}")
+    if band["under_way"] is not None:
+        print(f"trial {band['under_way']} is under way: it runs on the rig, then a judge marks it "
+              f"(encore trials judge {band['cell']} {band['under_way']} --success|--failure)")
+    elif band["next"] is not None:
+        print(f"next: arrange the scene of trial {band['next']}, then: encore trials confirm {band['cell']} {band['next']}")
+    rows = [{**t, "initial_state": f"{len(t['initial_state']['frames'])} frames, {len(t['initial_state']['arms'])} arms"
+             if t.get("initial_state") else None} for t in band["trials"]]
+    table(rows, ["number", "state", "episode_state", "initial_state"] + (["success", "note"] if band["released"] else []))
+
+
 def cmd_leaderboard(args) -> None:
     client = client_from(args)
     if args.csv:
@@ -606,6 +660,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wait", action="store_true", help="wait until the band completes and is released")
     p.add_argument("--poll", type=float, default=1.0, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_seal)
+    p = commands.add_parser("trials", parents=[common], usage=TRIALS_USAGE,
+                            help="a human-judged cell's sealed band: list, confirm a scene, judge (operator, judge)")
+    p.add_argument("words", nargs="+", metavar="[confirm|judge] CELL [N]",
+                   help="CELL: list its trials; confirm CELL N: trial N's scene is arranged; judge CELL N: mark it")
+    verdict = p.add_mutually_exclusive_group()
+    verdict.add_argument("--success", dest="verdict", action="store_const", const=True, help="the trial succeeded")
+    verdict.add_argument("--failure", dest="verdict", action="store_const", const=False, help="the trial failed")
+    p.add_argument("--note", help="the judge's note (at most 2000 characters)")
+    p.set_defaults(func=cmd_trials, verdict=None)
     p = commands.add_parser("leaderboard", parents=[common], help="released sealed results")
     p.add_argument("--csv", action="store_true", help="per-cell rows as CSV")
     p.set_defaults(func=cmd_leaderboard)
