@@ -126,8 +126,8 @@ def expected(route: str, role: str) -> int:
         return 404  # the agent's cell (K=0) has no packs; packs are tested below
     if route == "/tasks/{task_id}/axes/{axis}/start.png":
         return 404 if role == "other" else 202  # a placeholder while a worker renders it (tested below)
-    if route == "/cells/{cell_id}/trials":
-        return 404  # a predicate-judged cell has no trials (a rig cell's page: tests/test_trials.py)
+    if route.startswith("/cells/{cell_id}/trials"):
+        return 404  # a predicate-judged cell has no trials nor their frames (a rig cell's: tests/test_trials.py)
     return 404 if role == "other" else 200
 
 

@@ -11,9 +11,9 @@ from fastapi.responses import FileResponse, RedirectResponse
 
 from core.blobs import FRAME_SUFFIX, FRAMES
 from server.errors import NotFound
-from server.params import MAX_INT
 from server.runs.visibility import visible_initial_frame
 from server.trials import service as trials
+from server.trials.endpoints import Number
 from server.trials.schemas import band_out
 from web.access import acting, page, signed_in
 from web.common import blob_store
@@ -100,27 +100,27 @@ def _judge_form(cell_id: str, trial) -> Safe:
 
 @router.post("/cells/{cell_id}/trials/{number}/confirm")
 @page
-def confirm_trial(cell_id: str, number: int, request: Request):
+def confirm_trial(cell_id: str, number: Number, request: Request):
     with acting(request) as (session, principal):
-        trials.confirm(session, principal, cell_id, min(max(number, 0), MAX_INT))
+        trials.confirm(session, principal, cell_id, number)
     return RedirectResponse(f"/cells/{cell_id}/trials", status_code=303)
 
 
 @router.post("/cells/{cell_id}/trials/{number}/judgment")
 @page
-def judge_trial(cell_id: str, number: int, request: Request, success: Annotated[bool, Form()],
+def judge_trial(cell_id: str, number: Number, request: Request, success: Annotated[bool, Form()],
                 note: Annotated[str, Form(max_length=trials.MAX_NOTE_CHARS)] = ""):
     with acting(request) as (session, principal):
-        trials.judge(session, principal, cell_id, min(max(number, 0), MAX_INT), success, note.strip() or None)
+        trials.judge(session, principal, cell_id, number, success, note.strip() or None)
     return RedirectResponse(f"/cells/{cell_id}/trials", status_code=303)
 
 
 @router.get("/cells/{cell_id}/trials/{number}/frames/{name}")
 @page
-def initial_frame(cell_id: str, number: int, name: str, request: Request):
+def initial_frame(cell_id: str, number: Number, name: str, request: Request):
     with signed_in(request) as (session, principal):
         found = trials.band(session, principal, cell_id)
-        episode = trials.episode_of(found, min(max(number, 0), MAX_INT))
+        episode = trials.episode_of(found, number)
         sha = name.removesuffix(FRAME_SUFFIX)
         path = blob_store(request).path(FRAMES, sha, FRAME_SUFFIX)
         if not visible_initial_frame(principal, found.run, episode, sha) or not path.exists():
