@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from datetime import timedelta
 
 from sqlalchemy import or_, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, aliased, sessionmaker
 
 from core.database import transaction, utcnow
 from core.models.jobs import Job, JobKind, JobState
@@ -57,6 +57,7 @@ def claim_job(factory: sessionmaker[Session], owner: str, lease_seconds: float,
             runnable = runnable.where(or_(Job.requires.is_(None), Job.requires.in_(list(backends))))
         if kinds is not None:
             runnable = runnable.where(Job.kind.in_(list(kinds)))
+        runnable = runnable.where(or_(Job.kind != JobKind.RECORD, ~_recording_on(Job.requires)))
         next_queued = runnable.order_by(Job.id).limit(1).with_for_update(skip_locked=True).scalar_subquery()
         row = session.execute(
             update(Job)
@@ -72,6 +73,15 @@ def claim_job(factory: sessionmaker[Session], owner: str, lease_seconds: float,
         return Claimed(id=job.id, kind=job.kind, attempt=row.attempt, owner=owner, requires=job.requires,
                        payload=dict(job.payload or {}), created_by_key_id=job.created_by_key_id,
                        cell_id=job.cell_id, task_id=job.task_id, worker=_declared(owner, backends))
+
+
+def _recording_on(backend):
+    """Whether a record job for this backend is under way. Recording a task's demonstrations takes minutes
+    (a fresh deployment queues one per built-in task), so one worker per backend records at a time and the
+    others stay free for episodes and the other jobs."""
+    recording = aliased(Job)
+    return select(recording.id).where(recording.kind == JobKind.RECORD, recording.state == JobState.LEASED,
+                                      recording.requires == backend).exists()
 
 
 def _declared(owner: str, backends: Collection[str] | None) -> dict:

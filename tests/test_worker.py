@@ -96,3 +96,20 @@ def test_a_worker_declares_and_claims_exactly_the_job_kinds_it_runs(sessions):
 
         worker = session.get(Job, queued).result["worker"]
     assert worker == {"name": "w", "backends": {"metaworld": {"metaworld": "3.1.1"}}}
+
+
+def test_one_worker_per_backend_records_demonstrations_at_a_time(sessions):
+    from core import jobs
+    from core.models.jobs import JobKind
+
+    with transaction(sessions) as session:
+        ids = [jobs.enqueue(session, JobKind.RECORD, {"count": 3}, requires=backend).id
+               for backend in ("metaworld", "metaworld", "robosuite")]
+        analysis = jobs.enqueue(session, JobKind.ANALYSIS, {}).id
+    first = jobs.claim_job(sessions, "w1", 30)
+    assert first.id == ids[0]
+    # a second worker skips the other Meta-World recording, takes robosuite's, then the analysis run
+    assert [jobs.claim_job(sessions, f"w{i}", 30).id for i in (2, 3)] == [ids[2], analysis]
+    assert jobs.claim_job(sessions, "w4", 30) is None
+    jobs.record_job_result(sessions, first, {})
+    assert jobs.claim_job(sessions, "w4", 30).id == ids[1]  # once the first is done, the next one
