@@ -104,7 +104,6 @@ def start_frame(task_id: str, axis: str, request: Request):
                     headers={"Cache-Control": "no-store", "Retry-After": "5"})
 
 
-
 @router.get("/cells")
 @page
 def cells_page(request: Request):
