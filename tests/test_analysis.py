@@ -26,6 +26,7 @@ def analyse(client, keys, pick_place_demos, job_done):
             return response.status_code
         job = job_done(response, key)
         assert job["kind"] == "analysis" and job["state"] == "done", job
+        assert job["worker"] is None  # which worker ran it is for admins
         return job["result"]
 
     return run

@@ -16,4 +16,5 @@ router = APIRouter(tags=["jobs"])
 def read_job(job_id: RowId, request: Request, session: SessionDep, principal: PrincipalDep):
     """A job's state; when done, its result (an upload's demonstrations and cells, an analysis run's
     output and images); when failed, why. An agent key sees only the jobs it started."""
-    return job_out(session, BlobStore(request.app.state.settings.data_dir), get_job(session, principal, job_id))
+    job = get_job(session, principal, job_id)
+    return job_out(session, BlobStore(request.app.state.settings.data_dir), job, principal)

@@ -26,4 +26,4 @@ class JobOut(BaseModel):
     finished_at: datetime | None
     error: str | None
     result: IngestOut | AnalysisOut | StartFramesOut | None
-    worker: dict | None = None  # the worker that ran it: its name and the backends (with versions) it declared
+    worker: dict | None = None  # admins: the worker that ran it, its name and the backends (with versions) it declared

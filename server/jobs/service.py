@@ -31,7 +31,9 @@ def get_job(session: Session, principal: Principal, job_id: int) -> Job:
     return job
 
 
-def job_out(session: Session, blobs: BlobStore, job: Job) -> JobOut:
+def job_out(session: Session, blobs: BlobStore, job: Job, principal: Principal) -> JobOut:
+    """The job as this caller may see it: which worker ran it (and what it carried) is for admins, as an
+    episode's environment is."""
     result = None
     if job.state == JobState.DONE and job.result is not None:
         result = (_ingest_result(session, job.result) if job.kind in (JobKind.INGEST, JobKind.RECORD)
@@ -40,7 +42,7 @@ def job_out(session: Session, blobs: BlobStore, job: Job) -> JobOut:
     return JobOut(id=job.id, kind=job.kind, state=job.state, attempt=job.attempt, task=job.task_id, cell=job.cell_id,
                   created_at=job.created_at, started_at=job.started_at, finished_at=job.finished_at,
                   error=job.error if job.state == JobState.FAILED else None, result=result,
-                  worker=(job.result or {}).get("worker"))
+                  worker=(job.result or {}).get("worker") if principal.is_admin else None)
 
 
 def _ingest_result(session: Session, result: dict) -> IngestOut:

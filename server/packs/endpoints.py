@@ -48,7 +48,7 @@ async def upload_demonstrations(task_id: str, request: Request, session: Session
     except BaseException:
         upload.unlink(missing_ok=True)
         raise
-    return await run_in_threadpool(job_out, session, _blobs(request), job)
+    return await run_in_threadpool(job_out, session, _blobs(request), job, principal)
 
 
 async def _receive(request: Request, data_dir: Path, limit: int) -> tuple[Path, str]:
@@ -126,4 +126,5 @@ def analyze_packs(cell_id: str, body: AnalysisIn, request: Request, session: Ses
     the images (show(array), or matplotlib figures)."""
     if len(body.code.encode()) > MAX_ANALYSIS_CODE:
         raise TooLarge(f"analysis code may be {MAX_ANALYSIS_CODE} bytes")
-    return job_out(session, _blobs(request), service.enqueue_analysis(session, principal, cell_id, body.code))
+    job = service.enqueue_analysis(session, principal, cell_id, body.code)
+    return job_out(session, _blobs(request), job, principal)
