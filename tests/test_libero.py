@@ -435,9 +435,8 @@ def libero_layout(ours, target, backend) -> None:
 @pytest.mark.slow
 def test_libero_packs_are_in_the_apis_terms_for_our_files_and_libero_s(data_dir, tmp_path):
     """tests/test_pack_consistency.py's checks on the LIBERO backend: ours, and LIBERO's own layout."""
-    from tests.test_pack_consistency import (ANGLE_TOLERANCE_DEG, HAND_DEPROJECTION_M, POSITION_TOLERANCE_M,
-                                             REPLAY_TOLERANCE_M, image_and_pixel_check, keyframe_errors, pack_of,
-                                             replay_error)
+    from tests.test_pack_consistency import (POSITION_TOLERANCE_M, REPLAY_TOLERANCE_M, assert_in_the_apis_terms,
+                                             image_and_pixel_check, keyframe_errors, pack_of, replay_error)
     from worker.demos import hdf5
     from worker.demos.libero_scripted import demonstrate
     from worker.backends.libero import LiberoBackend, task_file
@@ -470,8 +469,5 @@ def test_libero_packs_are_in_the_apis_terms_for_our_files_and_libero_s(data_dir,
         backend.steps = 0
         start, along = replay_error(backend, pack)
         print(producer, {**errors, **views, "replay_start_mm": 1000 * start, "replay_path_mm": 1000 * along})
-        assert errors["pos_mm"] < 1000 * POSITION_TOLERANCE_M and errors["width_mm"] < 1000 * POSITION_TOLERANCE_M
-        assert errors["angle_deg"] < ANGLE_TOLERANCE_DEG
-        assert views["upright"] < views["flipped"] / 2, views
-        assert views["deprojected_m"] < HAND_DEPROJECTION_M, views
+        assert_in_the_apis_terms(errors, views)
         assert start < POSITION_TOLERANCE_M and along < REPLAY_TOLERANCE_M

@@ -92,6 +92,14 @@ def image_and_pixel_check(backend, pack, states, model_file, cam: str) -> dict:
     return {"upright": upright, "flipped": flipped, "deprojected_m": float(np.linalg.norm(point - tool))}
 
 
+def assert_in_the_apis_terms(errors: dict, views: dict) -> None:
+    """The pack's keyframe states within 1 mm / 1 degree of the API's, its images upright, its tool point on the hand."""
+    assert errors["pos_mm"] < 1000 * POSITION_TOLERANCE_M and errors["width_mm"] < 1000 * POSITION_TOLERANCE_M
+    assert errors["angle_deg"] < ANGLE_TOLERANCE_DEG
+    assert views["upright"] < views["flipped"] / 2, views
+    assert views["deprojected_m"] < HAND_DEPROJECTION_M, views
+
+
 def replay_error(backend, pack) -> tuple[float, float]:
     """(error at the first state, largest error along the path), in metres: the pack's actions sent
     through act() from the reset episode, against the pack's state path."""
@@ -209,10 +217,7 @@ def test_a_robosuite_pack_is_in_the_apis_terms(lift, producer):
         replay.close()
     MEASURED[producer] = {**errors, **views, "replay_start_mm": 1000 * start, "replay_path_mm": 1000 * along}
     print(producer, {k: round(v, 4) for k, v in MEASURED[producer].items()})
-    assert errors["pos_mm"] < 1000 * POSITION_TOLERANCE_M and errors["width_mm"] < 1000 * POSITION_TOLERANCE_M
-    assert errors["angle_deg"] < ANGLE_TOLERANCE_DEG
-    assert views["upright"] < views["flipped"] / 2, views
-    assert views["deprojected_m"] < HAND_DEPROJECTION_M, views
+    assert_in_the_apis_terms(errors, views)
     assert start < POSITION_TOLERANCE_M  # the reset episode starts where the demonstration did
     assert along < REPLAY_TOLERANCE_M
     described = json.loads(pack.files["pack.json"])["actions"]
@@ -269,10 +274,7 @@ def test_a_metaworld_pack_is_in_the_apis_terms(door, producer):
     finally:
         replay.close()
     print(producer, {**errors, **views, "replay_start_mm": 1000 * start, "replay_path_mm": 1000 * along})
-    assert errors["pos_mm"] < 1000 * POSITION_TOLERANCE_M and errors["width_mm"] < 1000 * POSITION_TOLERANCE_M
-    assert errors["angle_deg"] < ANGLE_TOLERANCE_DEG
-    assert views["upright"] < views["flipped"] / 2, views
-    assert views["deprojected_m"] < HAND_DEPROJECTION_M, views
+    assert_in_the_apis_terms(errors, views)
     assert start < POSITION_TOLERANCE_M and along < REPLAY_TOLERANCE_M
 
 

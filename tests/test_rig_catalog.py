@@ -13,17 +13,7 @@ pytest.importorskip("trossen_arm", reason="the rig extra is not installed (pip i
 from server.catalog import builtin  # noqa: E402
 from tests.conftest import EXAMPLES  # noqa: E402
 from worker.rig import config as rig_config  # noqa: E402
-from worker.rig.simulator import SimulatedRig, SimulatorUnavailable  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def sim_rig(tmp_path_factory):
-    try:
-        rig = SimulatedRig(tmp_path_factory.mktemp("rig")).start()
-    except SimulatorUnavailable as exc:
-        pytest.skip(f"the simulated WidowX AI controllers cannot start here: {exc}")
-    yield rig
-    rig.stop()
+from tests.test_rig_backend import sim_rig  # noqa: E402,F401  (the simulated rig, started once per module)
 
 
 def test_the_rig_suite_is_human_judged_with_a_band_of_ten():
