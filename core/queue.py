@@ -224,7 +224,8 @@ def _finish_run_if_complete(session: Session, run_id: int) -> None:
 
 def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: dict) -> None:
     with transaction(factory) as session:
-        worker = session.get(Worker, owner) or Worker(id=owner, host=socket.gethostname(), pid=pid)
+        worker = session.get(Worker, owner) or Worker(id=owner)  # a restarted local worker keeps its name
+        worker.host, worker.pid, worker.started_at = socket.gethostname(), pid, utcnow()
         worker.info, worker.heartbeat_at, worker.episode_id = info, utcnow(), None
         session.add(worker)
 

@@ -13,7 +13,7 @@ import pytest
 from sqlalchemy import select
 
 from core.database import make_engine, make_sessionmaker
-from core.models.runs import Episode, Run
+from core.models.runs import Episode, Run, Worker
 from tests.conftest import PICK_PLACE_CELL
 from tests.live import LiveServer, encore
 from tests.test_escapes import children_of
@@ -62,6 +62,31 @@ class Deployment(LiveServer):
     def progress(self, run_id: int) -> int:
         return sum(e.state in ("done", "failed") for e in self.episodes(run_id)[0])
 
+    def kill_a_worker_mid_episode(self, timeout: float = 60) -> tuple[int, int]:
+        """SIGKILL a worker while it holds an episode's lease; returns the (episode, attempt) it lost. A kill
+        that lands after the worker recorded its result (it raced the kill) does not count: another is tried."""
+        engine, deadline = make_engine(self.database_url), time.monotonic() + timeout
+        try:
+            while time.monotonic() < deadline:
+                with make_sessionmaker(engine)() as session:
+                    held = session.execute(
+                        select(Worker.pid, Episode.id, Episode.attempt)
+                        .join(Episode, (Episode.id == Worker.episode_id) & (Episode.lease_owner == Worker.id))
+                        .where(Episode.state == "leased", Worker.pid.in_(self.workers()))
+                    ).first()
+                if held is None:
+                    time.sleep(0.05)
+                    continue
+                os.kill(held.pid, signal.SIGKILL)
+                wait_until(lambda: not alive(held.pid), timeout=10)
+                with make_sessionmaker(engine)() as session:
+                    episode = session.get(Episode, held.id)
+                    if episode.state == "leased" and episode.attempt == held.attempt:
+                        return held.id, held.attempt
+            raise AssertionError("no worker held a lease to lose")
+        finally:
+            engine.dispose()
+
 
 @pytest.fixture(params=["sqlite", "postgresql"])
 def deployment(request, tmp_path):
@@ -94,16 +119,28 @@ def wait_until(predicate, timeout=60):
         time.sleep(0.1)
 
 
+def alive(pid: int) -> bool:
+    """Whether process `pid` still runs (a zombie, killed and not yet reaped by its parent, does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def test_workers_killed_mid_band(deployment):
     run_id = deployment.sealed_band()
+    lost = []
     for kill in range(3):
         wait_until(lambda: deployment.progress(run_id) >= 6 * (kill + 1))
-        victims = deployment.workers()
-        os.kill(victims[kill % len(victims)], signal.SIGKILL)
+        lost.append(deployment.kill_a_worker_mid_episode())
     rows = deployment.wait_for_band(run_id)
     assert_exactly_one_result_per_seed(rows)
-    assert sum(len(e.infra_errors) for e in rows) >= 1  # lost leases were noticed and retried
-    assert all(len(e.infra_errors) == e.attempt - 1 or e.attempt > len(e.infra_errors) for e in rows)
+    by_id = {e.id: e for e in rows}
+    for episode_id, attempt in lost:  # each lost lease was noticed, recorded as the infrastructure's, and retried
+        episode = by_id[episode_id]
+        assert attempt in [error["attempt"] for error in episode.infra_errors], episode.infra_errors
+        assert episode.attempt > attempt
+    assert all(len(e.infra_errors) <= e.attempt - 1 for e in rows)
 
 
 def test_the_server_restarted_mid_band(deployment):
