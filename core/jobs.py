@@ -12,7 +12,7 @@ from collections.abc import Collection, Mapping
 from dataclasses import dataclass, field
 from datetime import timedelta
 
-from sqlalchemy import or_, select, update
+from sqlalchemy import and_, or_, select, update
 from sqlalchemy.orm import Session, aliased, sessionmaker
 
 from core.database import transaction, utcnow
@@ -46,15 +46,19 @@ def enqueue(session: Session, kind: str, payload: dict, *, requires: str | None 
 
 
 def claim_job(factory: sessionmaker[Session], owner: str, lease_seconds: float,
-              backends: Collection[str] | None = None, kinds: Collection[str] | None = None) -> Claimed | None:
+              backends: Collection[str] | None = None, kinds: Collection[str] | None = None,
+              readable: Collection[str] = ()) -> Claimed | None:
     """Lease the oldest queued job this worker can run: with `backends`, one that requires none or one
     of them; with `kinds`, only of those kinds. `backends` may map each name to the versions of what
-    changes its results (a worker's declared capabilities): they are recorded with the job's result."""
+    changes its results (a worker's declared capabilities): they are recorded with the job's result.
+    `readable`: backends whose demonstration files this worker can distill without running the backend
+    (an ingest job only reads its file: a rig's recording needs the rig's descriptor, not the rig)."""
     now = utcnow()
     with transaction(factory) as session:
         runnable = select(Job.id).where(Job.state == JobState.QUEUED)
         if backends is not None:
-            runnable = runnable.where(or_(Job.requires.is_(None), Job.requires.in_(list(backends))))
+            runnable = runnable.where(or_(Job.requires.is_(None), Job.requires.in_(list(backends)),
+                                          and_(Job.kind == JobKind.INGEST, Job.requires.in_(list(readable)))))
         if kinds is not None:
             runnable = runnable.where(Job.kind.in_(list(kinds)))
         runnable = runnable.where(or_(Job.kind != JobKind.RECORD, ~_recording_on(Job.requires)))

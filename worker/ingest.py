@@ -50,6 +50,7 @@ def read_for_task(path: Path, backend: str, env_name: str, allowed_envs=None):
         raise Refused(f"not a usable demonstration file: {exc}") from None
     if demo_file.declared_backend and demo_file.declared_backend != backend:
         raise Refused(f"the file was recorded on {demo_file.declared_backend}, but the task runs on {backend}")
+    _check_replay(demo_file, backend)
     allowed = set(allowed_envs or ()) | {env_name}
     if demo_file.task_file is not None:  # LIBERO's own files name a scene class, and their task by its BDDL file
         described = descriptor(backend)
@@ -61,6 +62,22 @@ def read_for_task(path: Path, backend: str, env_name: str, allowed_envs=None):
     if demo_file.env_name and demo_file.env_name not in allowed:
         raise Refused(f"the file records environment {demo_file.env_name!r}, but the task is {env_name!r}")
     return demo_file
+
+
+def _check_replay(demo_file, backend: str) -> None:
+    """A backend with nothing to replay states on (the rig) takes only files that carry their own views and
+    signals: the distiller would otherwise start the backend itself (for the rig, its arms)."""
+    from worker.distill.render import needs_replay
+
+    if descriptor(backend).replays_states:
+        return
+    for demo in demo_file.demos:
+        if needs_replay(demo):
+            lacking = " and ".join(what for what, has in (("camera frames (obs/<camera>_image)", demo.images),
+                                                         ("arm signals (obs/robot<i>_eef_pos, ...)", demo.arms))
+                                   if not has)
+            raise Refused(f"{demo.key} has no {lacking}; a {backend} demonstration cannot be replayed (there is "
+                          "no simulator behind it), so the file must record them step by step")
 
 
 def distill_file(path: Path, backend: str, env_name: str, intent: str, allowed_envs=None):

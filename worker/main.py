@@ -67,6 +67,13 @@ def capabilities() -> dict[str, dict]:
             for name, described in sorted(available().items()) if described.declared_here(os.environ)}
 
 
+def readable_files() -> list[str]:
+    """The backends whose demonstration files this worker can distill without running them: those with
+    nothing to replay (a real robot's recordings carry their frames and signals), wherever their descriptor
+    imports, declared here or not. Distilling a rig's recording takes no rig, nor its lock."""
+    return sorted(name for name, described in available().items() if not described.replays_states)
+
+
 def arm_facts() -> dict[str, dict]:
     """What the brief tells of each backend's arms: its descriptor's `limits`."""
     return {name: described.limits for name, described in sorted(available().items()) if described.limits}
@@ -176,9 +183,9 @@ class WorkerLoop:
         return True
 
     def step_job(self) -> bool:
-        """Claim a job (an ingest only if this worker has the task's backend) and run it."""
+        """Claim a job (an ingest only if this worker has the task's backend, or can read its files) and run it."""
         work = jobs.claim_job(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities,
-                              kinds=JOB_KINDS)
+                              kinds=JOB_KINDS, readable=readable_files())
         if work is None:
             return False
         self.busy, self.work = True, work

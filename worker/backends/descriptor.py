@@ -46,6 +46,9 @@ class Descriptor:
     # "module:function": env_name -> the task file a foreign demonstration file names for it (LIBERO's
     # BDDL file, where its files' env_name is a scene class's), which an upload is checked against
     task_file: str | None = None
+    # False: nothing to replay a demonstration's states on (a real robot), so a file must carry its camera
+    # frames and its arms' signals
+    replays_states: bool = True
 
     def declared_here(self, environ) -> bool:
         """Whether a worker with this environment offers the backend (importable is not enough for a rig)."""

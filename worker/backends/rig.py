@@ -54,6 +54,7 @@ DESCRIPTOR = Descriptor(
     oracle_perception=False,
     judge="human",
     needs_env=rig_config.ENV_VAR,
+    replays_states=False,  # demonstrations recorded on the rig carry their frames and signals (worker/rig/record.py)
 )
 
 

@@ -10,7 +10,8 @@ declares (robomimic's env_args, robosuite's env_info, LIBERO's env_args: `contro
   goal position = tool position + delta, goal rotation = R(delta) @ tool rotation (the "achieved" goal
   update robosuite uses unless told otherwise); the tool pose is the pack's own (API terms).
 Anything else (another controller, variable impedance, cumulative "desired" goals) is left out, with the
-reason. The gripper component is passed on: robosuite's gripper takes -1 open .. +1 close as act() does.
+reason. The rig's teleoperated recordings command joints and jaw widths: their rows are the recorded tool
+pose one step later and the jaw width (reached_poses). The gripper component is passed on: robosuite's gripper takes -1 open .. +1 close as act() does.
 """
 
 from __future__ import annotations
@@ -122,6 +123,8 @@ def for_pack(backend: str, producer, actions: np.ndarray, arms: dict, model_file
 
     described = descriptor(backend)
     names = sorted(arms) or ["robot0"]
+    if producer is not None and producer.jaw_widths:  # a teleoperated recording: joint commands
+        return reached_poses(actions, arms, control_period)
     if not described.act_poses:
         components = list(described.action_components or [])
         if len(components) != actions.shape[1]:
@@ -139,6 +142,37 @@ def for_pack(backend: str, producer, actions: np.ndarray, arms: dict, model_file
     source = (f"converted from the file's OSC_POSE {'delta' if parsed.delta else 'absolute'} commands "
               f"({parsed.frame} frame)")
     return commands, _described(commands, pose_components(names), control_period, source)
+
+
+def reached_poses(actions: np.ndarray, arms: dict, control_period: float) -> tuple[np.ndarray | None, dict]:
+    """The act() rows of a recording whose actions command joints and a jaw width (the rig's teleoperation,
+    worker/rig/record.py). act() takes tool poses, so each row is the tool pose the arm was recorded at one
+    step later (where the step's joint command took it; the last row holds the last pose) with the step's
+    jaw width command: the rig's act() form, per arm x, y, z, an axis-angle rotation (robot0's base frame)
+    and the jaw width (m)."""
+    names = sorted(arms)
+    period = round(control_period, 6)
+    if not names or actions.shape[1] != POSE_BLOCK * len(names):
+        return None, {"omitted": f"the file's actions have {actions.shape[1]} components, not six joints and a jaw "
+                                 f"width for each of its {len(names)} arms", "control_period_s": period}
+    if any(arms[arm].eef_quat is None for arm in names):
+        return None, {"omitted": "the file records no tool rotation, which act()'s poses need", "control_period_s": period}
+    out = np.empty_like(actions)
+    for i, arm in enumerate(names):
+        signals, block = arms[arm], slice(POSE_BLOCK * i, POSE_BLOCK * (i + 1))
+        after = np.minimum(np.arange(len(actions)) + 1, len(actions) - 1)
+        out[:, block.start:block.start + 3] = signals.eef_pos[after]
+        out[:, block.start + 3:block.start + 6] = Rotation.from_matrix(wxyz_to_matrix(signals.eef_quat[after])).as_rotvec()
+        out[:, block.start + 6] = actions[:, block.stop - 1]
+    components = []
+    for arm in names:
+        components += [f"{arm} {axis}: tool position, metres, absolute, robot0 base frame" for axis in "xyz"]
+        components += [f"{arm} r{axis}: tool rotation as an axis-angle vector, radians, absolute, robot0 base frame"
+                       for axis in "xyz"]
+        components.append(f"{arm} jaw: the jaw width commanded, metres")
+    return out, _described(out, components, control_period,
+                           "the tool pose each arm was recorded at one step later (the file's actions command "
+                           "joints, which act() does not take) and the step's jaw width command")
 
 
 def pose_components(arms: list[str]) -> list[str]:

@@ -29,7 +29,7 @@ from worker import backends
 from worker.distill import BUILDER_VERSION
 from worker.distill.actions import for_pack
 from worker.distill.reader import ArmSignals, Demo, DemoFile
-from worker.distill.signals import GripperEvent, gripper_events, keyframes
+from worker.distill.signals import GripperEvent, gripper_events, keyframes, width_grip_signs
 
 SCHEMA = "encore.pack/1"
 VARIANTS = ("full", "images", "raw")
@@ -104,7 +104,7 @@ def _with_arm_signals(demo: Demo, renderer: StateReplay | None) -> Demo:
 def _distilled(demo_file: DemoFile, demo: Demo, intent: str, variant: str, renderer) -> dict[str, bytes]:
     arms = sorted(demo.arms) or ["robot0"]
     channels = backends.descriptor(demo_file.backend).gripper_channels(demo.actions.shape[1], arms)
-    events = gripper_events(demo.actions, channels)
+    events = _gripper_events(demo_file, demo.actions, channels)
     selected = keyframes(demo.length, events, [demo.arms[a].eef_pos for a in sorted(demo.arms)])
     period = demo_file.control_period
     strip_steps = {i: _strip_steps(e.t, demo.length, period) for i, e in enumerate(events)}
@@ -144,6 +144,19 @@ def _distilled(demo_file: DemoFile, demo: Demo, intent: str, variant: str, rende
         }
     files["pack.json"] = _json(pack)
     return files
+
+
+def _gripper_events(demo_file: DemoFile, actions: np.ndarray, channels: dict[str, int]) -> list[GripperEvent]:
+    """Where a file commands its jaws by width (the rig's teleoperation), its events are where the width
+    command crosses into closing or opening; command_before/after are then the widths commanded (m)."""
+    if demo_file.producer is None or not demo_file.producer.jaw_widths:
+        return gripper_events(actions, channels)
+    signs = actions.copy()
+    for channel in channels.values():
+        signs[:, channel] = width_grip_signs(actions[:, channel])
+    channel_of = dict(channels)
+    return [replace(e, command_before=float(actions[e.t - 1, channel_of[e.arm]]),
+                    command_after=float(actions[e.t, channel_of[e.arm]])) for e in gripper_events(signs, channels)]
 
 
 def _views(demo: Demo, steps: list[int], renderer) -> dict[int, dict[str, np.ndarray]]:

@@ -12,6 +12,11 @@
   images are as macros_image_convention says (LIBERO writes it: "opengl", bottom row first).
 - robosuite-tools: robosuite's collection tools (collect_human_demonstrations: env, env_info, states and
   actions only). Its signals and views are read back from the replayed states by the task's backend.
+- encore-rig: our rig recorder (worker/rig/record.py: leader-follower teleoperation on the WidowX AI rig;
+  problem_info's `recorder` is RIG_RECORDER). Observations are in the API's terms, read through the rig
+  backend as api.eef() and api.gripper() report them; images are stored upright, as the cameras deliver
+  them (the file says "opencv"); there are no states (nothing to replay: a real robot). Its actions are
+  the followers' commands, per arm six joint positions (rad) and a jaw *width* (m), not a -1..+1 command.
 A file's own macros_image_convention ("opengl" or "opencv") decides its images wherever it is given.
 """
 
@@ -21,21 +26,30 @@ import json
 from dataclasses import dataclass
 
 IMAGE_CONVENTIONS = {"opengl": True, "opencv": False}  # convention -> stored bottom row first
-DEFAULT_IMAGES = {"encore": "opengl", "robomimic": "opencv"}  # where a producer does not say
+DEFAULT_IMAGES = {"encore": "opengl", "robomimic": "opencv", "encore-rig": "opencv"}  # where a producer does not say
+RIG_RECORDER = "encore-rig"  # problem_info's `recorder` in the rig recorder's files
+JAW_WIDTH_COMMANDS = {"encore-rig"}  # producers whose actions command the jaw by its width (m), not by sign
 
 
 @dataclass(frozen=True)
 class Producer:
-    name: str  # "encore", "robomimic", "libero", "robosuite-tools"
+    name: str  # "encore", "encore-rig", "robomimic", "libero", "robosuite-tools"
     image_convention: str | None  # None: the file does not say and its producer has no known default
     controller: dict | None  # the arm controller the file declares (controller_configs), if any
+
+    @property
+    def jaw_widths(self) -> bool:
+        """Whether the actions' jaw components are widths in metres (else -1 open .. +1 close)."""
+        return self.name in JAW_WIDTH_COMMANDS
 
 
 def identify(data, env_args: dict, problem: dict, libero: bool) -> Producer:
     env_info = _json(data.attrs.get("env_info"))
     kwargs = env_args.get("env_kwargs") if isinstance(env_args.get("env_kwargs"), dict) else {}
     controller = kwargs.get("controller_configs") or env_info.get("controller_configs")
-    if "backend" in problem:
+    if problem.get("recorder") == RIG_RECORDER:
+        name = RIG_RECORDER
+    elif "backend" in problem:
         name = "encore"
     elif libero:
         name = "libero"

@@ -14,6 +14,8 @@ MIN_GAP_STEPS = 8
 MAX_BREAKS = 9
 MAX_KEYFRAMES = 13
 MIN_SPEED = 1e-4  # metres per step below which the heading is undefined
+WIDTH_CLOSE, WIDTH_OPEN = 0.4, 0.6  # of a width command's range: below, the jaw closes; above, it opens
+WIDTH_RANGE_MIN_M = 0.005
 
 
 @dataclass(frozen=True)
@@ -34,6 +36,22 @@ def gripper_events(actions: np.ndarray, channels: dict[str, int]) -> list[Grippe
                 kind = "close" if signs[t] > 0 else "open"
                 events.append(GripperEvent(t, arm, kind, float(actions[t - 1, channel]), float(actions[t, channel])))
     return sorted(events, key=lambda e: (e.t, e.arm))
+
+
+def width_grip_signs(widths: np.ndarray) -> np.ndarray:
+    """A jaw commanded by its width (m), as the -1 open .. +1 close command gripper_events reads: closing
+    once the command falls below WIDTH_CLOSE of its range in the demonstration, opening once it rises above
+    WIDTH_OPEN (a hand's tremor on a leader's handle is no event); no events where it moves less than
+    WIDTH_RANGE_MIN_M."""
+    low, high = float(np.min(widths)), float(np.max(widths))
+    if high - low < WIDTH_RANGE_MIN_M:
+        return np.zeros(len(widths))
+    closed_below, open_above = low + WIDTH_CLOSE * (high - low), low + WIDTH_OPEN * (high - low)
+    signs, state = np.empty(len(widths)), 1.0 if widths[0] < (low + high) / 2 else -1.0
+    for t, width in enumerate(widths):
+        state = 1.0 if width < closed_below else -1.0 if width > open_above else state
+        signs[t] = state
+    return signs
 
 
 def turn_scores(eef_pos: np.ndarray) -> np.ndarray:

@@ -104,6 +104,11 @@ class WidowXArm:
             self._reconnect()
             raise
 
+    def start_joints(self, positions, seconds: float) -> None:
+        """Command the arm's joints (rad), reached over `seconds` (0: at once, as a teleoperation follower is)."""
+        goal = [float(v) for v in positions]
+        self._call("moving the joints", self.driver.set_arm_positions, goal, seconds, False)
+
     def start_jaw(self, width: float, seconds: float) -> None:
         self._call("moving the jaw", self.driver.set_gripper_position, width / 2.0, seconds, False)
 
