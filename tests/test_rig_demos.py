@@ -58,6 +58,14 @@ def recorded(rig, tmp_path_factory):
     return path, episode
 
 
+@pytest.fixture(scope="module")
+def cup_recorded(rig, tmp_path_factory):
+    path = tmp_path_factory.mktemp("demos") / "cup.hdf5"
+    task = task_by_id("rig.cup-inversion")
+    record(rig, task.env_name, task.intent, [scripted(task.env_name, SEGMENT_S)], path, approach_s=1.5)
+    return path
+
+
 def test_the_recording_is_in_the_robomimic_layout_with_every_camera(recorded):
     path, episode = recorded
     with h5py.File(path, "r") as f:
@@ -180,6 +188,19 @@ def test_an_uploaded_recording_gives_the_k3_cell_a_pack_in_the_apis_terms(client
     assert actions.shape == (len(episode), 14) and pack["actions"]["components"][6] == "robot0 jaw: the jaw width commanded, metres"
     assert np.allclose(actions[:-1, 7:10], obs["robot1_eef_pos"][1:], atol=1e-9)
     assert np.allclose(actions[:, 13], np.stack(episode.actions)[:, 13])
+
+
+def test_a_cup_inversion_recording_gives_its_k3_cell_a_pack(client, rig_admin, cup_recorded, plain_worker):
+    admin, _ = rig_admin
+    response = upload(client, admin, cup_recorded.read_bytes(), "rig.cup-inversion")
+    assert response.status_code == 202, response.text
+    assert plain_worker.step_job()
+    job = client.get(f"{API}/jobs/{response.json()['id']}", headers=admin).json()
+    assert job["state"] == "done" and "rig.cup-inversion.stock.k3" in job["result"]["cells"], job
+    (listed,) = client.get(f"{API}/cells/rig.cup-inversion.stock.k3/packs", headers=admin).json()
+    files = f"{API}/cells/rig.cup-inversion.stock.k3/packs/{listed['sha256']}/files"
+    events = json.loads(client.get(f"{files}/events.json", headers=admin).content)["events"]
+    assert [(e["arm"], e["kind"]) for e in events] == [("robot1", "close"), ("robot1", "open")]  # robot0's jaw stays shut
 
 
 def test_a_rig_recording_without_its_frames_or_of_another_task_is_refused(client, rig_admin, recorded, plain_worker,

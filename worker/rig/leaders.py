@@ -117,7 +117,24 @@ HANDOVER = [
     [_R0_HANDOVER + [0.06], _R1_IN + [0.0]],
     [[0.0, 1.1238, 1.4126, -1.3362, 0.0, 0.0, 0.06], [0.8579, 1.8242, 2.1972, -1.5689, 0.388, 0.7863, 0.0]],
 ]
-SCRIPTS = {"cube_handover": HANDOVER}
+# A cup inversion on the simulated rig (the cup at (0.35, -0.60), in front of robot1), read back likewise from
+# examples/rig/cup_inversion.py's poses (the tool pitched 45 degrees down): robot0 holds its ready pose while
+# robot1 comes up to the cup, grasps its body, lifts it, rolls the wrist half a turn (joint 6, in joint space
+# at once), sets it down upside down, lets go and backs away.
+_R1_LIFTED = [0.0, 1.0938, 0.8777, -0.5647, 0.0, 0.0]
+CUP_INVERSION = [[_R0_READY + [0.0], arm] for arm in (
+    _R1_READY + [0.08],
+    [0.0, 0.8238, 0.4484, -0.4052, 0.0, 0.0, 0.08],
+    [0.0, 1.2432, 0.4606, -0.0094, 0.0, 0.0, 0.08],
+    [0.0, 1.2432, 0.4606, -0.0094, 0.0, 0.0, 0.0],
+    _R1_LIFTED + [0.0],
+    [0.0005, 1.0945, 0.8762, -0.566, 0.0029, 1.4639, 0.0],
+    [0.0006, 1.0946, 0.8764, -0.5666, 0.0043, 2.948, 0.0],
+    [0.0002, 1.2144, 0.4919, -0.0635, 0.0005, 2.9796, 0.0],
+    [0.0002, 1.2144, 0.4919, -0.0635, 0.0005, 2.9796, 0.08],
+    [0.0, 0.7063, 0.5028, -0.5759, 0.0, 2.9799, 0.08],
+)]
+SCRIPTS = {"cube_handover": HANDOVER, "cup_inversion": CUP_INVERSION}
 
 
 def scripted(env_name: str, segment_s: float = 0.5) -> ScriptedLeader:
