@@ -188,6 +188,7 @@ def test_the_operator_sees_each_trials_recorded_initial_state_and_an_agent_only_
     client.cookies.set("encore_key", rig_keys["agent"])
     assert client.get(f"/cells/{CELL}/trials/1/frames/{sha}{FRAME_SUFFIX}").status_code == 404
     assert client.get(f"/runs/{sealed['id']}/episodes/1/frames/{sha}{FRAME_SUFFIX}").status_code == 404
+    assert client.get(f"/runs/{sealed['id']}/episodes/1").status_code == 404  # the episode page too, until released
     client.cookies.clear()
     judge(client, rig_keys["judge"], 1)
     for number in range(2, 11):  # the rest of the band, then the agent sees the recorded state too
@@ -197,6 +198,12 @@ def test_the_operator_sees_each_trials_recorded_initial_state_and_an_agent_only_
     episode = client.get(f"{API}/runs/{sealed['id']}/episodes/1", headers=agent).json()
     assert episode["initial_state"] == recorded and episode["environment"] is None
     assert client.get(f"{API}/runs/{sealed['id']}/episodes/1/frames/{sha}", headers=agent).status_code == 200
+    client.cookies.set("encore_key", rig_keys["agent"])  # and the agent's episode page on the dashboard shows it
+    page = client.get(f"/runs/{sealed['id']}/episodes/1")
+    assert page.status_code == 200 and "Initial state" in page.text and "0.3000, 0.0000, 0.2000" in page.text
+    frame_page_url = f"/runs/{sealed['id']}/episodes/1/frames/{sha}{FRAME_SUFFIX}"
+    assert frame_page_url in page.text and client.get(frame_page_url).status_code == 200
+    assert "Initial state" not in client.get(f"/runs/{sealed['id']}/episodes/2").text  # none was recorded there
 
 
 def test_the_cli_lists_confirms_and_judges_trials(client, rig_keys, sealed, sessions, monkeypatch, capsys):

@@ -67,19 +67,28 @@ def _next(cell_id: str, out) -> Safe:
 
 
 def _initial_state(cell_id: str, trial) -> str:
+    frames = [(f.camera, f.frame) for f in trial.initial_state.frames]
+    return (f'<h3 id="initial-{trial.number}">Trial {trial.number}</h3>'
+            + initial_state_view(frames, trial.initial_state.arms, f"/cells/{cell_id}/trials/{trial.number}/frames",
+                                 f"trial {trial.number}"))
+
+
+def initial_state_view(frames: list[tuple[str, str | None]], arms: dict, frames_url: str, alt: str) -> str:
+    """A recorded initial state: each camera's frame (camera, sha256 or None where it was not stored), served
+    under `frames_url`, and each arm's joints, tool pose and jaw."""
     cells = []
-    for f in trial.initial_state.frames:
-        caption = esc(f.camera)
-        if f.frame:
-            src = esc(f"/cells/{cell_id}/trials/{trial.number}/frames/{f.frame}{FRAME_SUFFIX}")
+    for camera, sha in frames:
+        caption = esc(camera)
+        if sha:
+            src = esc(f"{frames_url}/{sha}{FRAME_SUFFIX}")
             cells.append(f'<figure><a href="{src}"><img src="{src}" width="160" height="160" loading="lazy" '
-                         f'alt="trial {trial.number} {caption}"></a><figcaption>{caption}</figcaption></figure>')
+                         f'alt="{esc(alt)} {caption}"></a><figcaption>{caption}</figcaption></figure>')
         else:
             cells.append(f'<figure class="missing"><div>not stored</div><figcaption>{caption}</figcaption></figure>')
     rows = [[esc(arm), _numbers(s.get("joints")), _numbers(s.get("eef_pos")), _numbers(s.get("eef_rotvec")),
              _numbers([s["jaw_width"]]) if s.get("jaw_width") is not None else ""]
-            for arm, s in sorted(trial.initial_state.arms.items())]
-    return (f'<h3 id="initial-{trial.number}">Trial {trial.number}</h3><div class="gallery">{"".join(cells)}</div>'
+            for arm, s in sorted(arms.items())]
+    return (f'<div class="gallery">{"".join(cells)}</div>'
             + str(table(["arm", "joints (rad)", "tool position (m)", "tool rotation (rotvec)", "jaw width (m)"], rows)))
 
 

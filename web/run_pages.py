@@ -27,6 +27,7 @@ from server.runs.visibility import released, visible_episode, visible_frame, vis
 from web import charts
 from web.access import SignInRequired, page, principal_of, signed_in
 from web.common import VersionNumbers, blob_store, live_events, progress, run_attrs, runs_table, seeds_text
+from web.rig_pages import initial_state_view
 from web.html import Safe, badge, bar, definition, esc, link, number, outcome_badge, page as html_page, section, table, when
 
 router = APIRouter(include_in_schema=False)
@@ -173,6 +174,8 @@ def episode_page(run_id: RowId, seed: Seed, request: Request):
             body += section("Call trace", charts.timeline(trace, FAMILIES, e.steps or 0), anchor="trace",
                             note="One lane per budget family; a motion spans the steps it took. Click a mark for "
                                  "its row in the trace below.")
+            if e.initial_state and (e.initial_state.get("frames") or e.initial_state.get("arms")):
+                body += _initial_state(run, e)
             body += _frames(run, e, trace)
             body += section("Budget use", _budgets(e, cell))
             body += _timing(e)
@@ -205,6 +208,17 @@ def number_text(v) -> str:
 def _scene_camera(episode) -> str:
     """The camera the worker recorded the episode's video from (it says so in the result)."""
     return str((episode.environment or {}).get("video_camera") or "?")
+
+
+def _initial_state(run: Run, e) -> Safe:
+    """What the harness recorded before the program started (the rig): shown where the API shows it
+    (visibility.shows_initial_state: the operators, and everyone once a sealed band is released)."""
+    state = e.initial_state
+    frames = [(camera, f.get("frame")) for camera, f in sorted((state.get("frames") or {}).items())]
+    view = initial_state_view(frames, state.get("arms") or {}, f"/runs/{run.id}/episodes/{e.seed}/frames",
+                              f"seed {e.seed} initial")
+    return section("Initial state", Safe(view), anchor="initial",
+                   note="Recorded by the harness before the program started: every camera's frame and each arm's state.")
 
 
 def _frames(run: Run, e, trace: list[dict]) -> Safe:
