@@ -1,6 +1,6 @@
 """Demonstrations recorded on the rig (worker/rig/record.py): leader-follower teleoperation through Trossen's
-driver, here with a scripted leader and the followers' real drivers against trossen-arm-sim controllers,
-the cameras the simulated source. The file is in the robomimic/LIBERO layout with the API's own numbers;
+driver, here with a scripted leader (and once with driver-backed leaders, their controllers simulated too)
+and the followers' real drivers against trossen-arm-sim controllers, the cameras the simulated source. The file is in the robomimic/LIBERO layout with the API's own numbers;
 uploaded like any other, a worker without the rig distils it into the k3 cells' packs; a file the
 distiller cannot use is refused with the reason. Skipped, saying why, where the simulated controllers
 cannot start."""
@@ -29,6 +29,7 @@ from worker.rig.simulator import SimulatedRig, SimulatorUnavailable  # noqa: E40
 
 # Controllers of this module's own (the other rig tests' are on 127.0.0.2 and .3), so that it can run beside them.
 HOSTS = ("127.0.0.4", "127.0.0.5")
+LEADER_HOSTS = ("127.0.0.6", "127.0.0.7")  # simulated leader arms' controllers
 IMAGE_SIZE = 48
 CAMERAS = ["cam_high", "cam_front", "cam_left", "cam_right"]
 TASK = "rig.cube-handover"
@@ -115,6 +116,44 @@ def test_the_recorded_tool_poses_are_what_eef_reports_at_those_joints(rig, recor
                 assert abs(width - 2 * obs[f"robot{i}_gripper_qpos"][t][0]) < POSITION_TOLERANCE_M, (t, i)
     finally:
         backend.close()
+
+
+def test_driver_leaders_in_gravity_compensation_drive_the_followers(rig, tmp_path):
+    """The hardware path with simulated leader controllers: each leader, posed by the 'operator', is configured
+    with the leader end effector in external-effort mode at zero effort, and the followers take its joints."""
+    import trossen_arm as ta
+
+    from worker.rig.leaders import DriverLeaders
+
+    poses = [[0.3, 1.0, 1.0, -0.9, 0.2, 0.1, 0.02], [-0.3, 1.1, 0.9, -0.8, -0.2, 0.3, 0.01]]
+    try:
+        leaders = SimulatedRig(tmp_path / "leaders", hosts=LEADER_HOSTS).start()
+    except SimulatorUnavailable as exc:
+        pytest.skip(f"the simulated leader controllers cannot start here: {exc}")
+    try:
+        for host, pose in zip(LEADER_HOSTS, poses):
+            driver = ta.TrossenArmDriver()
+            driver.configure(ta.Model.wxai_v0, ta.StandardEndEffector.wxai_v0_leader, host, True, 5.0)
+            driver.set_all_modes(ta.Mode.position)
+            driver.set_all_positions(pose, 1.0, True)
+            driver.cleanup()
+        probe = DriverLeaders(list(LEADER_HOSTS), 1.0)
+        probe.start()
+        try:
+            assert all(set(d.get_modes()) == {ta.Mode.external_effort} for d in probe.drivers)
+            (joints0, jaw0), _ = probe.command(0.0)
+        finally:
+            probe.close()
+        assert np.abs(joints0 - poses[0][:6]).max() < 0.002 and jaw0 == pytest.approx(0.04, abs=0.002)
+        (episode,) = record(rig, "cube_handover", "x", [DriverLeaders(list(LEADER_HOSTS), 1.0)], tmp_path / "led.hdf5",
+                            approach_s=1.5)
+    finally:
+        leaders.stop()
+    for i, pose in enumerate(poses):  # the leaders' readings (where they hold, within a sag) are the followers' joints
+        commanded = np.stack(episode.actions)[:, 7 * i:7 * i + 7]
+        assert np.abs(commanded[-1, :6] - pose[:6]).max() < 0.02 and commanded[-1, 6] == pytest.approx(2 * pose[6], abs=0.002)
+        assert np.abs(episode.obs[f"robot{i}_joint_pos"][-1] - commanded[-3, :6]).max() < 0.01
+        assert episode.obs[f"robot{i}_gripper_qpos"][-1][0] == pytest.approx(pose[6], abs=0.002)
 
 
 @pytest.fixture
