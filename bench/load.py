@@ -6,7 +6,8 @@ waits for its band as `encore seal --wait` does (every 1 s).
 
     .venv/bin/python -m bench.load --agents 50 --seconds 90 [--database sqlite|postgres] [--workers 2]
 
-Prints request latency (p50/p99/max) per route family, errors by family and status or exception,
+Prints request latency (p50/p99/max) per route family, as the agents saw it and as the server timed
+itself (its Server-Timing header: what the server, not the clients' own processes, took), errors by family and status or exception,
 episodes completed per agent (fairness: min/max), the longest time in which no request finished, and
 the sealed band's completion time (alone, before the agents start, and under their load). Targets
 (issue 18): status and result reads p99 <= 50 ms at N = 50 on SQLite and PostgreSQL, no errors, every
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import random
 import re
@@ -27,7 +29,7 @@ import threading
 import time
 import uuid
 from collections import Counter, defaultdict
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +45,7 @@ PROGRAM = "def run(api):\n    api.eef()\n"  # a short episode: the service, not 
 CLI_RUN_POLL = 0.5  # encore dev-run --wait
 CLI_SEAL_POLL = 1.0  # encore seal --wait
 TIMEOUT = 30.0
+AGENTS_PER_PROCESS = 10
 FAMILIES = [  # (method, path pattern, family); the status and result reads are the issue's targets
     ("GET", r"/runs/\d+", "status"),
     ("GET", r"/runs/\d+/episodes/\d+", "result"),
@@ -63,19 +66,42 @@ def family(method: str, path: str) -> str:
 
 @dataclass
 class Recorder:
-    """Every request's family, outcome and duration; thread-safe."""
+    """Every request's family, outcome and duration, as the client saw it and as the server timed itself
+    (its Server-Timing header); thread-safe, and merged across the agents' processes."""
 
     latencies: dict = field(default_factory=lambda: defaultdict(list))
+    server: dict = field(default_factory=lambda: defaultdict(list))
     errors: Counter = field(default_factory=Counter)
     finished_at: list = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
-    def record(self, name: str, seconds: float, error: str | None) -> None:
+    def record(self, name: str, seconds: float, error: str | None, server_ms: float | None = None) -> None:
         with self.lock:
             self.latencies[name].append(seconds)
-            self.finished_at.append(time.monotonic())
+            self.finished_at.append(time.monotonic())  # CLOCK_MONOTONIC: the same clock in every process
+            if server_ms is not None:
+                self.server[name].append(server_ms / 1000)
             if error:
                 self.errors[f"{name}: {error}"] += 1
+
+    def data(self) -> dict:
+        """What crosses back from an agents' process (the lock does not)."""
+        return {"latencies": dict(self.latencies), "server": dict(self.server), "errors": dict(self.errors),
+                "finished_at": self.finished_at}
+
+    def merge(self, data: dict) -> None:
+        for name, values in data["latencies"].items():
+            self.latencies[name].extend(values)
+        for name, values in data["server"].items():
+            self.server[name].extend(values)
+        self.errors.update(data["errors"])
+        self.finished_at.extend(data["finished_at"])
+
+
+def server_ms(response: httpx.Response) -> float | None:
+    """The server's own time for the request (server/timing.py), if it said."""
+    match = re.search(r"app;dur=([0-9.]+)", response.headers.get("server-timing", ""))
+    return float(match.group(1)) if match else None
 
 
 class Api:
@@ -94,7 +120,7 @@ class Api:
             self.recorder.record(name, time.perf_counter() - started, type(exc).__name__)
             return None
         error = None if response.status_code in expect else f"{response.status_code} {response.text[:120]}"
-        self.recorder.record(name, time.perf_counter() - started, error)
+        self.recorder.record(name, time.perf_counter() - started, error, server_ms(response))
         return response if error is None else None
 
     def close(self) -> None:
@@ -132,6 +158,15 @@ def agent(url: str, key: str, cell: str, deadline: float, recorder: Recorder, rn
     finally:
         api.close()
     return episodes
+
+
+def agents_process(url: str, group: list[tuple[int, tuple[str, str]]], deadline: float) -> tuple[list[int], dict]:
+    """A process's share of the agents, one thread each; their episodes and what they recorded."""
+    recorder = Recorder()
+    with ThreadPoolExecutor(len(group)) as pool:
+        futures = [pool.submit(agent, url, key, cell, deadline, recorder, random.Random(i)) for i, (cell, key) in group]
+        episodes = [f.result() for f in futures]
+    return episodes, recorder.data()
 
 
 def wait_and_read(api: Api, run_id: int, deadline: float) -> int:
@@ -211,12 +246,19 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     server_cpu, load = cpu_seconds(server.process.pid), os.getloadavg()[0]
     started = time.monotonic()
     deadline = started + seconds
-    with ThreadPoolExecutor(agents + 1) as pool:
-        futures = [pool.submit(agent, server.url, key, cell, deadline, recorder, random.Random(i))
-                   for i, (cell, key) in enumerate(keyed)]
+    # The agents run in processes of AGENTS_PER_PROCESS threads each: one process's GIL shared by 50
+    # clients would add its own waits to the latencies measured.
+    groups = [list(enumerate(keyed))[i:i + AGENTS_PER_PROCESS] for i in range(0, len(keyed), AGENTS_PER_PROCESS)]
+    with ProcessPoolExecutor(len(groups), mp_context=multiprocessing.get_context("spawn")) as processes, \
+            ThreadPoolExecutor(1) as admin_thread:
+        futures = [processes.submit(agents_process, server.url, group, deadline) for group in groups]
         time.sleep(min(5.0, seconds / 4))  # the agents' runs are queued when the band is sealed
-        sealed = pool.submit(seal_band, Api(server.url, server.env["ENCORE_KEY"], recorder), loaded_cell)
-        episodes = [f.result() for f in futures]
+        sealed = admin_thread.submit(seal_band, Api(server.url, server.env["ENCORE_KEY"], recorder), loaded_cell)
+        episodes = []
+        for future in futures:
+            seen, data = future.result()
+            episodes.extend(seen)
+            recorder.merge(data)
         elapsed = time.monotonic() - started  # the agents' window; the sealed band may go on alone
         server_cpu = cpu_seconds(server.process.pid) - server_cpu
         sealed_seconds = sealed.result()
@@ -235,6 +277,9 @@ def summary(recorder: Recorder, episodes: list[int], alone: float | None, sealed
     for name, values in sorted(recorder.latencies.items()):
         families[name] = {"requests": len(values), "p50_ms": round(1000 * statistics.median(values), 1),
                           "p99_ms": round(1000 * percentile(values, 0.99), 1), "max_ms": round(1000 * max(values), 1)}
+        if own := recorder.server.get(name):  # the server's own time (Server-Timing), without the client's
+            families[name] |= {"server_p50_ms": round(1000 * statistics.median(own), 1),
+                               "server_p99_ms": round(1000 * percentile(own, 0.99), 1)}
     finished = sorted(recorder.finished_at)
     gaps = [b - a for a, b in zip(finished, finished[1:])]
     return {

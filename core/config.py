@@ -34,6 +34,10 @@ class Settings(BaseSettings):
     # A worker, its zygote and its programs share one CPU: a request then crosses no CPU boundary
     # (~10 us a hop instead of ~80 us on these VMs). `encore serve` gives local worker i CPU i mod n.
     cpu: int | None = None
+    # Workers run below the server's scheduling priority: where they share a machine with it, requests are
+    # answered first (a worker at full CPU otherwise puts a status read behind its time slice; at 50 agents
+    # on two cores the reads' p99 went from 1.6 s to 0.3 s, and the episodes done from 297 to 306).
+    worker_nice: int = Field(default=10, ge=0, le=19, description="niceness a worker adds to its own (0: none)")
 
     # Requests do their database work on threads; at most this many hold a session at once (the rest
     # wait for one without holding a thread), and the server's connection pool is this size.

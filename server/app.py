@@ -25,6 +25,7 @@ from server.leaderboard.endpoints import router as leaderboard_router
 from server.packs.endpoints import router as packs_router
 from server.programs.endpoints import router as programs_router
 from server.runs.endpoints import router as runs_router
+from server.timing import ServerTiming
 from server.trials.endpoints import router as trials_router
 from web.pages import router as pages_router
 
@@ -49,6 +50,7 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
         app.include_router(router, prefix=API_PREFIX)
     app.include_router(pages_router)
     openapi.install(app)
+    app.add_middleware(ServerTiming)
 
     @app.exception_handler(DomainError)
     async def domain_error(_request: Request, exc: DomainError):

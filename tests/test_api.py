@@ -1,8 +1,12 @@
 """The HTTP API against the real app and a real database (SQLite, and PostgreSQL where it runs)."""
 
-import pytest
-from sqlalchemy import func, select
+from datetime import datetime, timezone
 
+import pytest
+from sqlalchemy import func, select, update
+
+from core.database import transaction
+from core.models.auth import ApiKey
 from core.models.programs import ProgramVersion
 from core.models.runs import Episode, Run
 from tests.conftest import PICK_PLACE_CELL, auth
@@ -40,6 +44,23 @@ def test_agent_sees_only_its_cells(client, keys):
     other = client.get(f"{API}/cells/mw.drawer-open.stock.k0", headers=auth(keys["agent"]))
     assert other.status_code == 404
     assert client.get(f"{API}/cells/mw.drawer-open.stock.k0/brief", headers=auth(keys["agent"])).status_code == 404
+
+
+def test_a_key_sees_exactly_its_cells_until_it_is_revoked(client, keys, sessions):
+    cells = [PICK_PLACE_CELL, "mw.drawer-open.stock.k0"]
+    made = client.post(f"{API}/keys", json={"role": "agent", "cells": cells}, headers=auth(keys["admin"])).json()
+    assert sorted(c["id"] for c in client.get(f"{API}/cells", headers=auth(made["key"])).json()) == sorted(cells)
+    with transaction(sessions) as session:
+        session.execute(update(ApiKey).where(ApiKey.id == made["id"]).values(revoked_at=datetime.now(timezone.utc)))
+    response = client.get(f"{API}/cells", headers=auth(made["key"]))
+    assert response.status_code == 401 and "revoked" in response.json()["detail"]
+
+
+def test_every_response_says_the_servers_own_time(client, keys):
+    for response in (client.get(f"{API}/health"), client.get(f"{API}/cells", headers=auth(keys["agent"])),
+                     client.get(f"{API}/cells")):
+        timing = response.headers["server-timing"]
+        assert timing.startswith("app;dur=") and float(timing.removeprefix("app;dur=")) >= 0
 
 
 def test_other_cells_versions_and_runs_are_404_for_an_agent(client, keys):

@@ -47,6 +47,10 @@ def tree(pid: int) -> dict[int, str]:
     return found
 
 
+def niceness(pid: int) -> int:
+    return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[16])
+
+
 def left(processes: dict[int, str]) -> list[int]:
     return [pid for pid, started in processes.items() if start_time(pid) == started]
 
@@ -119,6 +123,10 @@ def test_sigterm_stops_the_server_its_workers_and_zygotes_and_hands_the_episode_
         episode_id = program_running(server)
         processes = workers_ready(server, 2)
         assert len(processes) >= 6 and any(jailed(pid) for pid in processes)  # server, 2 workers, 2 zygotes, the program
+        # below the server's priority (ENCORE_WORKER_NICE, 10): workers, their zygotes and the program
+        below = [pid for pid in processes if pid != server.process.pid]
+        assert all(niceness(pid) >= min(19, niceness(server.process.pid) + 10) for pid in below), \
+            {pid: niceness(pid) for pid in processes}
         started = time.monotonic()
         server.process.send_signal(signal.SIGTERM)
         gone_within(processes, started)

@@ -137,7 +137,9 @@ class WorkerLoop:
         os._exit(1)
 
     def run(self) -> None:
-        if self.settings.cpu is not None:  # before the zygote and any thread start, so they inherit it
+        # Before the zygote and any thread start, so that they inherit both.
+        os.nice(self.settings.worker_nice)
+        if self.settings.cpu is not None:
             os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from core.models.auth import ApiKey
+from core.models.auth import ApiKey, api_key_cells
 from core.models.catalog import Cell
 from server.errors import Invalid, NotFound
 
@@ -72,12 +72,17 @@ def authenticate(session: Session, plaintext: str) -> Principal | None:
     parts = plaintext.split("_", 2)
     if len(parts) != 3 or parts[0] != "enc":
         return None
-    key = session.scalar(select(ApiKey).where(ApiKey.prefix == parts[1]))
-    if key is None or key.revoked_at is not None:
+    # One query for every request: the key's columns and its cells' ids, not its cells' rows.
+    rows = session.execute(
+        select(ApiKey.id, ApiKey.role, ApiKey.secret_sha256, ApiKey.revoked_at, api_key_cells.c.cell_id)
+        .outerjoin(api_key_cells, api_key_cells.c.key_id == ApiKey.id)
+        .where(ApiKey.prefix == parts[1])
+    ).all()
+    if not rows or rows[0].revoked_at is not None:
         return None
-    if not hmac.compare_digest(key.secret_sha256, _digest(plaintext)):
+    if not hmac.compare_digest(rows[0].secret_sha256, _digest(plaintext)):
         return None
-    return Principal(key.id, key.role, frozenset(key.cell_ids))
+    return Principal(rows[0].id, rows[0].role, frozenset(r.cell_id for r in rows if r.cell_id is not None))
 
 
 def list_keys(session: Session) -> list[ApiKey]:
