@@ -37,8 +37,10 @@ from pathlib import Path
 import httpx
 from sqlalchemy import text
 
+from core.config import Settings
 from core.database import make_engine
 from tests.live import LiveServer
+from tests.test_escapes import children_of
 
 POSTGRES_URL = os.environ.get("ENCORE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 PROGRAM = "def run(api):\n    api.eef()\n"  # a short episode: the service, not the simulation, is measured
@@ -231,9 +233,16 @@ def percentile(values: list[float], q: float) -> float:
 
 
 def cpu_seconds(pid: int) -> float:
-    """User and system CPU time of a process so far (the server's own, not its workers')."""
+    """User and system CPU time of a process so far."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def server_cpu_seconds(pid: int) -> float:
+    """The server's CPU time: its own process's and its HTTP processes' (ENCORE_HTTP_PROCESSES), not its
+    workers'."""
+    http = [child for child in children_of(pid) if b"multiprocessing" in Path(f"/proc/{child}/cmdline").read_bytes()]
+    return sum(cpu_seconds(p) for p in [pid, *http])
 
 
 def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> dict:
@@ -243,7 +252,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     progress(f"sealing {baseline_cell} alone")
     alone = seal_band(admin, baseline_cell)
     progress(f"sealed band alone: {alone and round(alone, 1)} s; {agents} agents for {seconds:g} s")
-    server_cpu, load = cpu_seconds(server.process.pid), os.getloadavg()[0]
+    server_cpu, load = server_cpu_seconds(server.process.pid), os.getloadavg()[0]
     started = time.monotonic()
     deadline = started + seconds
     # The agents run in processes of AGENTS_PER_PROCESS threads each: one process's GIL shared by 50
@@ -260,7 +269,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
             episodes.extend(seen)
             recorder.merge(data)
         elapsed = time.monotonic() - started  # the agents' window; the sealed band may go on alone
-        server_cpu = cpu_seconds(server.process.pid) - server_cpu
+        server_cpu = server_cpu_seconds(server.process.pid) - server_cpu
         sealed_seconds = sealed.result()
     admin.close()
     result = summary(recorder, episodes, alone, sealed_seconds, elapsed)
@@ -321,11 +330,13 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=90)
     parser.add_argument("--database", choices=["sqlite", "postgres"], default="sqlite")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--http-processes", type=int, help="the server's HTTP processes (default: the server's)")
     parser.add_argument("--backend", default="metaworld", help="the simulator the agents' cells run on")
     parser.add_argument("--media", action="store_true", help="record episode videos (off: the service is measured)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as directory, database(args.database) as url:
-        server = LiveServer(Path(directory), database_url=url, workers=args.workers, ENCORE_AGENT_CONCURRENCY="0",
+        chosen = {"ENCORE_HTTP_PROCESSES": str(args.http_processes)} if args.http_processes else {}
+        server = LiveServer(Path(directory), database_url=url, workers=args.workers, **chosen, ENCORE_AGENT_CONCURRENCY="0",
                             ENCORE_EPISODE_MEDIA=str(args.media).lower()).start()
         try:
             result = measure(server, args.agents, args.seconds, args.backend)
@@ -333,7 +344,8 @@ def main() -> None:
             server.stop()
         errors_in_log = [line for line in (Path(directory) / "serve.log").read_text().splitlines()
                          if "Traceback" in line or " ERROR " in line]
-    result = {"agents": args.agents, "database": args.database, "workers": args.workers, **result,
+    result = {"agents": args.agents, "database": args.database, "workers": args.workers,
+              "http_processes": args.http_processes or Settings().http_processes, **result,
               "server_log_errors": len(errors_in_log)}
     print(json.dumps(result, indent=1))
 

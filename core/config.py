@@ -41,6 +41,10 @@ class Settings(BaseSettings):
 
     # Requests do their database work on threads; at most this many hold a session at once (the rest
     # wait for one without holding a thread), and the server's connection pool is this size.
+    # Each HTTP process has its own GIL: one process at half a core's work (50 agents polling) queues its
+    # requests behind each other; two halve that (bench/load.py: status p99 310 -> 80 ms on two cores).
+    http_processes: int = Field(default_factory=lambda: min(2, os.cpu_count() or 1), ge=1, le=64,
+                                description="processes serving HTTP, sharing one socket")
     http_threads: int = Field(default=40, ge=1, le=1000, description="requests served at once with a database "
                               "session (threads, and connections in the server's pool)")
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import ctypes
+import os
+import signal
 from contextlib import asynccontextmanager
 from importlib.metadata import version
 
@@ -30,6 +33,9 @@ from server.trials.endpoints import router as trials_router
 from web.pages import router as pages_router
 
 API_PREFIX = "/api/v1"
+SETTINGS_ENV = "ENCORE_SERVE_SETTINGS"  # `encore serve`'s settings, for its HTTP processes (server/cli/serve.py)
+SERVER_PID_ENV = "ENCORE_SERVE_PID"  # and its pid
+PR_SET_PDEATHSIG = 1
 
 
 def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None) -> FastAPI:
@@ -65,6 +71,15 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
         return {"status": "ok"}
 
     return app
+
+
+def app_from_environment() -> FastAPI:
+    """The app of one of `encore serve`'s HTTP processes. Such a process ends with its server, however the
+    server dies: the kernel sends it SIGTERM then (a SIGKILLed server would otherwise leave it serving)."""
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != int(os.environ[SERVER_PID_ENV]):  # it died before the line above
+        os.kill(os.getpid(), signal.SIGTERM)
+    return create_app(Settings.model_validate_json(os.environ[SETTINGS_ENV]))
 
 
 def _threads_for(settings: Settings):

@@ -42,6 +42,19 @@ def serve_in_thread(app, timeout: float = 30):
         thread.join(10)
 
 
+def worker_processes(server_pid: int) -> list[int]:
+    """The `encore worker` processes an `encore serve` started (not its HTTP processes)."""
+    from tests.test_escapes import children_of
+
+    def is_worker(pid: int) -> bool:
+        try:
+            return b"\0worker\0" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        except OSError:
+            return False
+
+    return [pid for pid in children_of(server_pid) if is_worker(pid)]
+
+
 def encore(*args, env, check=True) -> subprocess.CompletedProcess:
     result = subprocess.run([sys.executable, "-m", "server.cli.main", *args], env=env, capture_output=True,
                             text=True, timeout=300)

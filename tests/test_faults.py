@@ -15,7 +15,7 @@ from sqlalchemy import select
 from core.database import make_engine, make_sessionmaker
 from core.models.runs import Episode, Run, Worker
 from tests.conftest import PICK_PLACE_CELL
-from tests.live import LiveServer, encore
+from tests.live import LiveServer, encore, worker_processes
 from tests.test_escapes import children_of
 
 pytestmark = pytest.mark.e2e
@@ -29,7 +29,7 @@ class Deployment(LiveServer):
         super().__init__(tmp_path, database_url, ENCORE_LEASE_SECONDS="2", ENCORE_POLL_SECONDS="0.05")
 
     def workers(self) -> list[int]:
-        return children_of(self.process.pid)
+        return worker_processes(self.process.pid)
 
     def zygotes(self) -> list[int]:
         return [z for w in self.workers() for z in children_of(w)]

@@ -18,7 +18,7 @@ from sqlalchemy import select
 from core.database import make_engine, make_sessionmaker
 from core.models.runs import Episode
 from tests.conftest import PICK_PLACE_CELL
-from tests.live import LiveServer, encore
+from tests.live import LiveServer, encore, worker_processes
 from tests.test_escapes import children_of
 
 pytestmark = pytest.mark.e2e
@@ -67,7 +67,7 @@ def wait_until(predicate, timeout: float, what: str):
 def workers_ready(server: LiveServer, count: int) -> dict[int, str]:
     """Once every worker runs its zygote: the whole process tree below the server."""
     def ready():
-        workers = children_of(server.process.pid)
+        workers = worker_processes(server.process.pid)
         return len(workers) == count and all(children_of(w) for w in workers)
 
     wait_until(ready, 120, f"{count} workers with their zygotes")
@@ -124,7 +124,7 @@ def test_sigterm_stops_the_server_its_workers_and_zygotes_and_hands_the_episode_
         processes = workers_ready(server, 2)
         assert len(processes) >= 6 and any(jailed(pid) for pid in processes)  # server, 2 workers, 2 zygotes, the program
         # below the server's priority (ENCORE_WORKER_NICE, 10): workers, their zygotes and the program
-        below = [pid for pid in processes if pid != server.process.pid]
+        below = [pid for worker in worker_processes(server.process.pid) for pid in tree(worker)]
         assert all(niceness(pid) >= min(19, niceness(server.process.pid) + 10) for pid in below), \
             {pid: niceness(pid) for pid in processes}
         started = time.monotonic()

@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import threading
 import time
 
 import uvicorn
+from uvicorn.supervisors import Multiprocess
 
 from server.agents.runner import AgentRunner
-from server.app import create_app
+from server.app import SERVER_PID_ENV, SETTINGS_ENV, create_app
 from server.auth.service import create_key, has_admin
 from server.catalog.service import sync_builtin
 from server.packs.service import builtin_progress, enqueue_builtin_recordings
@@ -63,8 +65,7 @@ def serve(settings: Settings) -> None:
         executor = make_executor(settings).start()
         threading.Thread(target=report_builtin_packs, args=(settings,), name="builtin-packs", daemon=True).start()
         agents = AgentRunner(settings, f"http://127.0.0.1:{settings.port}", settings.agent_concurrency).start()
-        uvicorn.run(create_app(settings), host=settings.host, port=settings.port, log_level="info",
-                    timeout_graceful_shutdown=HTTP_GRACE_SECONDS)
+        serve_http(settings)
     finally:
         for sig in (signal.SIGTERM, signal.SIGINT):  # stopping is bounded; a second signal must not cut it short
             signal.signal(sig, signal.SIG_IGN)
@@ -72,6 +73,31 @@ def serve(settings: Settings) -> None:
             agents.stop()
         if executor is not None:
             executor.stop()
+
+
+def serve_http(settings: Settings) -> None:
+    """The HTTP API and dashboard: in this process, or in `http_processes` processes sharing its socket
+    (each with its own interpreter and GIL, its own pool, and these settings)."""
+    options = dict(host=settings.host, port=settings.port, log_level="info", timeout_graceful_shutdown=HTTP_GRACE_SECONDS)
+    if settings.http_processes == 1:
+        uvicorn.run(create_app(settings), **options)
+        return
+    os.environ[SETTINGS_ENV], os.environ[SERVER_PID_ENV] = settings.model_dump_json(), str(os.getpid())
+    config = uvicorn.Config("server.app:app_from_environment", factory=True, workers=settings.http_processes, **options)
+    supervisor = _Supervisor(config, sockets=[config.bind_socket()])
+    supervisor.run()  # until a signal; it restarts an HTTP process that dies
+    if supervisor.terminated:  # exits as the one-process server does: 143 on SIGTERM, 0 on Ctrl-C
+        raise SystemExit(128 + signal.SIGTERM)
+
+
+class _Supervisor(Multiprocess):
+    """uvicorn's supervisor of HTTP processes, remembering whether SIGTERM stopped it."""
+
+    terminated = False
+
+    def handle_term(self) -> None:
+        self.terminated = True
+        super().handle_term()
 
 
 def report_builtin_packs(settings: Settings, every: float = PROGRESS_SECONDS) -> None:
