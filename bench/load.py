@@ -39,8 +39,7 @@ from sqlalchemy import text
 
 from core.config import Settings
 from core.database import make_engine
-from tests.live import LiveServer
-from tests.test_escapes import children_of
+from tests.live import LiveServer, http_processes
 
 POSTGRES_URL = os.environ.get("ENCORE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test")
 PROGRAM = "def run(api):\n    api.eef()\n"  # a short episode: the service, not the simulation, is measured
@@ -241,8 +240,7 @@ def cpu_seconds(pid: int) -> float:
 def server_cpu_seconds(pid: int) -> float:
     """The server's CPU time: its own process's and its HTTP processes' (ENCORE_HTTP_PROCESSES), not its
     workers'."""
-    http = [child for child in children_of(pid) if b"multiprocessing" in Path(f"/proc/{child}/cmdline").read_bytes()]
-    return sum(cpu_seconds(p) for p in [pid, *http])
+    return sum(cpu_seconds(p) for p in [pid, *http_processes(pid)])
 
 
 def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> dict:

@@ -34,6 +34,7 @@ class Job:
     attempt: int
     owner: str
     run_id: int
+    cell_id: str
     kind: str  # dev | sealed
     seed: int
     backend: str
@@ -93,26 +94,27 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
         ).first()
         if row is None:
             return None
-        cell_id, kind = session.execute(select(Run.cell_id, Run.kind).join(Episode, Episode.run_id == Run.id)
-                                        .where(Episode.id == row.id)).one()
-        served_at = now - SEALED_HEAD_START if kind == "sealed" else now
-        session.execute(update(Cell).where(Cell.id == cell_id).values(last_served_at=served_at))
+        job = _job(session, row.id, row.attempt, owner)
+        served_at = now - SEALED_HEAD_START if job.kind == "sealed" else now
+        session.execute(update(Cell).where(Cell.id == job.cell_id).values(last_served_at=served_at))
         session.execute(update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
-        return _job(session, row.id, row.attempt, owner)
+        return job
 
 
 def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
-    episode, run, version, cell, task = session.execute(
-        select(Episode, Run, ProgramVersion, Cell, Task)
+    # One query: the episode's seed (not its result columns) and what its run, version, cell and task say.
+    seed, run, version, cell, task, backend = session.execute(
+        select(Episode.seed, Run, ProgramVersion, Cell, Task, Suite.backend)
         .join(Run, Episode.run_id == Run.id)
         .join(ProgramVersion, Run.version_id == ProgramVersion.id)
         .join(Cell, Run.cell_id == Cell.id)
         .join(Task, Cell.task_id == Task.id)
+        .join(Suite, Task.suite_id == Suite.id)
         .where(Episode.id == episode_id)
     ).one()
     return Job(
-        episode_id=episode.id, attempt=attempt, owner=owner, run_id=run.id, kind=run.kind, seed=episode.seed,
-        backend=task.suite.backend, env_name=cell.env_name or task.env_name, horizon=task.horizon,
+        episode_id=episode_id, attempt=attempt, owner=owner, run_id=run.id, cell_id=cell.id, kind=run.kind,
+        seed=seed, backend=backend, env_name=cell.env_name or task.env_name, horizon=task.horizon,
         cameras=list(task.cameras), scene=dict(cell.scene), objects=dict(task.objects), budgets=dict(cell.budgets),
         source=version.source, sha256=version.sha256,
     )

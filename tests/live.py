@@ -43,16 +43,25 @@ def serve_in_thread(app, timeout: float = 30):
 
 
 def worker_processes(server_pid: int) -> list[int]:
-    """The `encore worker` processes an `encore serve` started (not its HTTP processes)."""
+    """The `encore worker` processes an `encore serve` started."""
+    return _children_running(server_pid, b"\0worker\0")
+
+
+def http_processes(server_pid: int) -> list[int]:
+    """The HTTP processes an `encore serve` started (ENCORE_HTTP_PROCESSES; multiprocessing's spawned children)."""
+    return _children_running(server_pid, b"spawn_main")
+
+
+def _children_running(pid: int, command_part: bytes) -> list[int]:
     from tests.test_escapes import children_of
 
-    def is_worker(pid: int) -> bool:
+    def runs(child: int) -> bool:
         try:
-            return b"\0worker\0" in Path(f"/proc/{pid}/cmdline").read_bytes()
+            return command_part in Path(f"/proc/{child}/cmdline").read_bytes()
         except OSError:
             return False
 
-    return [pid for pid in children_of(server_pid) if is_worker(pid)]
+    return [child for child in children_of(pid) if runs(child)]
 
 
 def encore(*args, env, check=True) -> subprocess.CompletedProcess:

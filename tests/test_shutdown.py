@@ -18,7 +18,7 @@ from sqlalchemy import select
 from core.database import make_engine, make_sessionmaker
 from core.models.runs import Episode
 from tests.conftest import PICK_PLACE_CELL
-from tests.live import LiveServer, encore, worker_processes
+from tests.live import LiveServer, encore, http_processes, worker_processes
 from tests.test_escapes import children_of
 
 pytestmark = pytest.mark.e2e
@@ -123,6 +123,7 @@ def test_sigterm_stops_the_server_its_workers_and_zygotes_and_hands_the_episode_
         episode_id = program_running(server)
         processes = workers_ready(server, 2)
         assert len(processes) >= 6 and any(jailed(pid) for pid in processes)  # server, 2 workers, 2 zygotes, the program
+        assert len(http_processes(server.process.pid)) == min(2, os.cpu_count())  # ENCORE_HTTP_PROCESSES' default
         # below the server's priority (ENCORE_WORKER_NICE, 10): workers, their zygotes and the program
         below = [pid for worker in worker_processes(server.process.pid) for pid in tree(worker)]
         assert all(niceness(pid) >= min(19, niceness(server.process.pid) + 10) for pid in below), \
@@ -144,7 +145,7 @@ def test_workers_stop_when_their_server_is_killed(tmp_path):
     try:
         episode_id = program_running(server)
         processes = tree(server.process.pid)
-        below = {pid: t for pid, t in processes.items() if pid != server.process.pid}
+        below = {pid: t for pid, t in processes.items() if pid != server.process.pid}  # its HTTP processes too
         started = time.monotonic()
         server.process.kill()
         server.process.wait()

@@ -82,7 +82,9 @@ def serve_http(settings: Settings) -> None:
     if settings.http_processes == 1:
         uvicorn.run(create_app(settings), **options)
         return
-    os.environ[SETTINGS_ENV], os.environ[SERVER_PID_ENV] = settings.model_dump_json(), str(os.getpid())
+    # ENCORE_HTTP_THREADS is the server's, shared out: its database connections stay as many as with one process.
+    shared = settings.model_copy(update={"http_threads": -(-settings.http_threads // settings.http_processes)})
+    os.environ[SETTINGS_ENV], os.environ[SERVER_PID_ENV] = shared.model_dump_json(), str(os.getpid())
     config = uvicorn.Config("server.app:app_from_environment", factory=True, workers=settings.http_processes, **options)
     supervisor = _Supervisor(config, sockets=[config.bind_socket()])
     supervisor.run()  # until a signal; it restarts an HTTP process that dies
