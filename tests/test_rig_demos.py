@@ -21,6 +21,7 @@ pytest.importorskip("trossen_arm", reason="the rig extra is not installed (pip i
 from server.catalog.builtin import task_by_id  # noqa: E402
 from tests.conftest import auth  # noqa: E402
 from tests.test_pack_consistency import ANGLE_TOLERANCE_DEG, POSITION_TOLERANCE_M, angle_deg  # noqa: E402
+from worker.backends import descriptor  # noqa: E402
 from worker.backends.rig import RigBackend  # noqa: E402
 from worker.rig import config as rig_config  # noqa: E402
 from worker.rig.leaders import scripted  # noqa: E402
@@ -114,6 +115,29 @@ def test_the_recorded_tool_poses_are_what_eef_reports_at_those_joints(rig, recor
                 assert angle_deg(eef["quat"], obs[f"robot{i}_eef_quat"][t]) < ANGLE_TOLERANCE_DEG, (t, i)
                 width = backend.gripper(i)["width"]
                 assert abs(width - 2 * obs[f"robot{i}_gripper_qpos"][t][0]) < POSITION_TOLERANCE_M, (t, i)
+    finally:
+        backend.close()
+
+
+def test_the_packs_act_rows_replay_through_act_on_the_rig(rig, recorded):
+    """act() takes the rows a pack ships one after another from the recorded start (none is a step beyond its
+    limit) and the arms end where the recording did."""
+    from worker.distill import actions as pack_actions, reader
+
+    path, _ = recorded
+    demo_file = reader.read(path)
+    (demo,) = demo_file.demos
+    rows, _ = pack_actions.for_pack("rig", demo_file.producer, demo.actions, demo.arms, None, demo_file.control_period)
+    backend = RigBackend("cube_handover", 0, horizon=len(rows) + 10, cameras=CAMERAS, scene={}, config=rig)
+    try:
+        for i, unit in enumerate(backend.units):
+            unit.start_joints(demo.arms[f"robot{i}"].joints[0], 0.6)
+        time.sleep(1.0)
+        for row in rows:
+            backend.act(list(row))
+        time.sleep(0.5)
+        for i in range(2):
+            assert np.linalg.norm(backend.eef(i)["pos"] - demo.arms[f"robot{i}"].eef_pos[-1]) < 0.01, i
     finally:
         backend.close()
 
@@ -222,11 +246,22 @@ def test_an_uploaded_recording_gives_the_k3_cell_a_pack_in_the_apis_terms(client
     assert [(e["arm"], e["kind"]) for e in events] == [("robot0", "close"), ("robot1", "open"),
                                                        ("robot1", "close"), ("robot0", "open")]
     assert events[0]["width_before"] > 0.05 and events[0]["width_after"] < 0.005
-    # act()'s rows: the next step's recorded tool pose (robot0's frame) and the jaw width commanded.
+    # act()'s rows: the next step's recorded tool pose (robot0's frame) and the jaw width commanded, in
+    # order, a step farther than act() takes split into equal ones.
     actions = np.load(io.BytesIO(client.get(f"{files}/actions.npy", headers=agent).content))
-    assert actions.shape == (len(episode), 14) and pack["actions"]["components"][6] == "robot0 jaw: the jaw width commanded, metres"
-    assert np.allclose(actions[:-1, 7:10], obs["robot1_eef_pos"][1:], atol=1e-9)
-    assert np.allclose(actions[:, 13], np.stack(episode.actions)[:, 13])
+    assert actions.shape[1] == 14 and pack["actions"]["components"][6] == "robot0 jaw: the jaw width commanded, metres"
+    assert actions.shape[0] > len(episode)  # the scripted leader moves faster than act() steps
+    for i in range(2):
+        path = np.vstack([obs[f"robot{i}_eef_pos"][0], actions[:, 7 * i:7 * i + 3]])
+        assert np.linalg.norm(np.diff(path, axis=0), axis=1).max() <= descriptor("rig").act_step_m + 1e-9
+    # Each step's own row (the last of its split) in order: both arms' next recorded positions and jaw commands.
+    commanded = np.stack(episode.actions)
+    columns = [0, 1, 2, 6, 7, 8, 9, 13]
+    row = 0
+    for t in range(len(episode) - 1):
+        expected = np.concatenate([np.append(obs[f"robot{i}_eef_pos"][t + 1], commanded[t, 7 * i + 6]) for i in range(2)])
+        while not np.allclose(actions[row, columns], expected, atol=1e-9):
+            row += 1  # IndexError: a step's row missing, or out of order
 
 
 def test_a_cup_inversion_recording_gives_its_k3_cell_a_pack(client, rig_admin, cup_recorded, plain_worker):

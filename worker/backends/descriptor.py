@@ -49,6 +49,9 @@ class Descriptor:
     # False: nothing to replay a demonstration's states on (a real robot), so a file must carry its camera
     # frames and its arms' signals
     replays_states: bool = True
+    # the most one act() step may move a tool (m; None: no such limit): the act() rows distilled for a pack
+    # are split to stay within it, so a program can pass them on one after another
+    act_step_m: float | None = None
 
     def declared_here(self, environ) -> bool:
         """Whether a worker with this environment offers the backend (importable is not enough for a rig)."""

@@ -55,6 +55,9 @@ DESCRIPTOR = Descriptor(
     judge="human",
     needs_env=rig_config.ENV_VAR,
     replays_states=False,  # demonstrations recorded on the rig carry their frames and signals (worker/rig/record.py)
+    # rows distilled for act() go at half the speed limit: the arm lags its goals by about two ticks (on
+    # trossen-arm-sim), which keeps it within an act() step of the next row
+    act_step_m=0.5 * rig_config.SafetyLimits().max_speed_m_s * CONTROL_PERIOD,
 )
 
 
@@ -236,7 +239,7 @@ class RigBackend(Backend):
             raise ValueError(f"the rig's action has {per_arm * len(self.units)} numbers: per arm x, y, z (m), an "
                              f"axis-angle rotation (rad), both in robot0's base frame, and a jaw width (m)")
         action = np.asarray(action, dtype=float)
-        step = self.limits.max_speed_m_s * CONTROL_PERIOD * 2
+        step = self.limits.act_step_m(CONTROL_PERIOD)
         for i, unit in enumerate(self.units):
             block = action[i * per_arm:(i + 1) * per_arm]
             goal = target_point(block[:3])

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from worker.distill.frames import Model, ModelError, wxyz_to_matrix
 
@@ -124,7 +124,7 @@ def for_pack(backend: str, producer, actions: np.ndarray, arms: dict, model_file
     described = descriptor(backend)
     names = sorted(arms) or ["robot0"]
     if producer is not None and producer.jaw_widths:  # a teleoperated recording: joint commands
-        return reached_poses(actions, arms, control_period)
+        return reached_poses(actions, arms, control_period, described.act_step_m)
     if not described.act_poses:
         components = list(described.action_components or [])
         if len(components) != actions.shape[1]:
@@ -144,12 +144,14 @@ def for_pack(backend: str, producer, actions: np.ndarray, arms: dict, model_file
     return commands, _described(commands, pose_components(names), control_period, source)
 
 
-def reached_poses(actions: np.ndarray, arms: dict, control_period: float) -> tuple[np.ndarray | None, dict]:
+def reached_poses(actions: np.ndarray, arms: dict, control_period: float,
+                  max_step: float | None = None) -> tuple[np.ndarray | None, dict]:
     """The act() rows of a recording whose actions command joints and a jaw width (the rig's teleoperation,
     worker/rig/record.py). act() takes tool poses, so each row is the tool pose the arm was recorded at one
     step later (where the step's joint command took it; the last row holds the last pose) with the step's
     jaw width command: the rig's act() form, per arm x, y, z, an axis-angle rotation (robot0's base frame)
-    and the jaw width (m)."""
+    and the jaw width (m). With `max_step` (the backend's act_step_m), a step that moved a tool farther is
+    split into equal ones (within_steps)."""
     names = sorted(arms)
     period = round(control_period, 6)
     if not names or actions.shape[1] != POSE_BLOCK * len(names):
@@ -164,15 +166,40 @@ def reached_poses(actions: np.ndarray, arms: dict, control_period: float) -> tup
         out[:, block.start:block.start + 3] = signals.eef_pos[after]
         out[:, block.start + 3:block.start + 6] = Rotation.from_matrix(wxyz_to_matrix(signals.eef_quat[after])).as_rotvec()
         out[:, block.start + 6] = actions[:, block.stop - 1]
+    source = ("the tool pose each arm was recorded at one step later (the file's actions command joints, which "
+              "act() does not take) and the step's jaw width command")
+    if max_step is not None:
+        start = np.concatenate([np.concatenate([arms[arm].eef_pos[0],
+                                                Rotation.from_matrix(wxyz_to_matrix(arms[arm].eef_quat[0])).as_rotvec(),
+                                                [0.0]]) for arm in names])
+        split = within_steps(out, start, max_step)
+        source += (f"; a step that moved a tool more than {max_step:.4f} m (the backend's act_step_m) is split into equal ones ({len(split) - len(out)} rows added)")
+        out = split
     components = []
     for arm in names:
         components += [f"{arm} {axis}: tool position, metres, absolute, robot0 base frame" for axis in "xyz"]
         components += [f"{arm} r{axis}: tool rotation as an axis-angle vector, radians, absolute, robot0 base frame"
                        for axis in "xyz"]
         components.append(f"{arm} jaw: the jaw width commanded, metres")
-    return out, _described(out, components, control_period,
-                           "the tool pose each arm was recorded at one step later (the file's actions command "
-                           "joints, which act() does not take) and the step's jaw width command")
+    return out, _described(out, components, control_period, source)
+
+
+def within_steps(rows: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
+    """Absolute pose rows (per arm x, y, z, an axis-angle rotation, a jaw) from the pose `start`, with each row
+    that moves a tool farther than `max_step` from the one before split into equal steps: positions in a
+    line, rotations slerped, the jaw held at the row's command."""
+    split, before = [], start.reshape(-1, POSE_BLOCK)
+    for row in rows:
+        poses = row.reshape(-1, POSE_BLOCK)
+        parts = max(1, int(np.ceil(np.linalg.norm(poses[:, :3] - before[:, :3], axis=1).max() / max_step)))
+        turns = [Slerp([0.0, 1.0], Rotation.from_rotvec([a[3:6], b[3:6]])) for a, b in zip(before, poses)]
+        for k in range(1, parts + 1):
+            step = poses.copy()
+            step[:, :3] = before[:, :3] + (k / parts) * (poses[:, :3] - before[:, :3])
+            step[:, 3:6] = [turn(k / parts).as_rotvec() for turn in turns]
+            split.append(step.reshape(-1))
+        before = poses
+    return np.array(split)
 
 
 def pose_components(arms: list[str]) -> list[str]:
