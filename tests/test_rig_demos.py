@@ -41,15 +41,23 @@ API = "/api/v1"
 
 
 @pytest.fixture(scope="module")
-def rig(tmp_path_factory):
+def rig_file(tmp_path_factory):
+    """The simulated rig's calibration file, with small images."""
     try:
         started = SimulatedRig(tmp_path_factory.mktemp("rig"), hosts=HOSTS).start()
     except SimulatorUnavailable as exc:
         pytest.skip(f"the simulated WidowX AI controllers cannot start here: {exc}")
     document = json.loads(started.config_path.read_text())
     document["scene"]["size"] = IMAGE_SIZE
-    yield rig_config.parse(document)
+    small = started.directory / "small.json"
+    small.write_text(json.dumps(document))
+    yield small
     started.stop()
+
+
+@pytest.fixture(scope="module")
+def rig(rig_file):
+    return rig_config.load(rig_file)
 
 
 @pytest.fixture(scope="module")
@@ -96,6 +104,19 @@ def test_the_recording_is_in_the_robomimic_layout_with_every_camera(recorded):
     assert np.all(robot1_y < -0.3)  # robot1's tool, in robot0's frame: on robot1's side (its base at y = -0.6)
 
 
+def test_the_recorders_command_line_records_a_catalog_task_and_refuses_another(rig_file, tmp_path, capsys):
+    from server.cli import rig_record
+
+    config, out = rig_file, tmp_path / "cup.hdf5"
+    rig_record.main(["--rig-config", str(config), "--task", "rig.cup-inversion", "--out", str(out), "--scripted",
+                     "--segment-s", str(SEGMENT_S), "--approach-s", "1.0"])
+    assert f"encore demos add {out} --task rig.cup-inversion" in capsys.readouterr().out
+    with h5py.File(out, "r") as f:
+        assert list(f["data"]) == ["demo_0"] and "cam_high_image" in f["data/demo_0/obs"]
+    with pytest.raises(SystemExit, match="mw.pick-place is not a rig task"):
+        rig_record.main(["--rig-config", str(config), "--task", "mw.pick-place", "--out", str(out), "--scripted"])
+
+
 def test_the_recorded_tool_poses_are_what_eef_reports_at_those_joints(rig, recorded):
     """The followers put back at recorded joints: eef() and gripper() say what the file says there."""
     path, _ = recorded
@@ -108,6 +129,10 @@ def test_the_recorded_tool_poses_are_what_eef_reports_at_those_joints(rig, recor
                 unit.start_joints(obs[f"robot{i}_joint_pos"][t], 0.6)
                 unit.start_jaw(obs[f"robot{i}_gripper_qpos"][t][0] * 2, 0.6)
             time.sleep(1.0)
+            settled = time.monotonic() + 3.0  # the wrist may take longer coming from afar (or on a busy machine)
+            while time.monotonic() < settled and any(np.abs(unit.joints() - obs[f"robot{i}_joint_pos"][t]).max()
+                                                     >= JOINT_TOLERANCE_RAD for i, unit in enumerate(backend.units)):
+                time.sleep(0.1)
             for i, unit in enumerate(backend.units):
                 assert np.abs(unit.joints() - obs[f"robot{i}_joint_pos"][t]).max() < JOINT_TOLERANCE_RAD
                 eef = backend.eef(i)

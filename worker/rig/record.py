@@ -1,11 +1,12 @@
 """Recording demonstrations on the rig by leader-follower teleoperation, as HDF5 in the robomimic/LIBERO
-layout the distiller reads (worker/demos/hdf5.py), ready for `encore demos add FILE --task TASK`.
+layout the distiller reads (worker/demos/hdf5.py), ready for `encore demos add FILE --task TASK`. Its command
+line (server/cli/rig_record.py, which finds the task in the catalog):
 
     # hardware: the operator's two leader arms (their controllers' addresses, in the followers' order)
-    python -m worker.rig.record --rig-config rig.json --task rig.cube-handover --out demo.hdf5 \\
+    python -m server.cli.rig_record --rig-config rig.json --task rig.cube-handover --out demo.hdf5 \\
         --leaders 192.168.1.12,192.168.1.13 --seconds 40 -n 5
     # the simulated rig (python -m worker.rig.simulator --rig /tmp/rig): a scripted leader
-    python -m worker.rig.record --rig-config /tmp/rig/rig.json --task rig.cube-handover --out demo.hdf5 --scripted
+    python -m server.cli.rig_record --rig-config /tmp/rig/rig.json --task rig.cube-handover --out demo.hdf5 --scripted
 
 The followers are the rig's arms through the rig backend (worker/backends/rig.py): its drivers, its camera
 source, its lock (no episode runs on the rig meanwhile) and its conversions, so each step's signals are
@@ -26,7 +27,6 @@ the recording with an error; nothing is written then.
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from pathlib import Path
@@ -150,44 +150,3 @@ def record(config: rig_config.RigConfig, env_name: str, instruction: str, leader
                env_kwargs={"control_freq": 1.0 / CONTROL_PERIOD, "cameras": recorder.cameras, "rig": config.name},
                image_convention="opencv", recorder=RIG_RECORDER)
     return episodes
-
-
-def main(argv=None) -> None:
-    from server.catalog.builtin import backend_of, task_by_id
-    from worker.rig.leaders import DriverLeaders, scripted
-
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rig-config", required=True, help="the rig's calibration file (as ENCORE_RIG_CONFIG)")
-    parser.add_argument("--task", required=True, help="a rig task id, e.g. rig.cube-handover")
-    parser.add_argument("--out", required=True, help="the HDF5 file to write")
-    parser.add_argument("-n", type=int, default=1, help="how many demonstrations (the scene is reset between them)")
-    leader = parser.add_mutually_exclusive_group(required=True)
-    leader.add_argument("--leaders", help="the leader arms' controller addresses, comma-separated, robot0's first")
-    leader.add_argument("--scripted", action="store_true", help="a scripted leader (the simulated rig)")
-    parser.add_argument("--seconds", type=float, default=30.0, help="each demonstration's length (leader arms)")
-    parser.add_argument("--segment-s", type=float, default=0.5, help="seconds per waypoint (scripted leader)")
-    parser.add_argument("--approach-s", type=float, default=APPROACH_S)
-    args = parser.parse_args(argv)
-    try:
-        task = task_by_id(args.task)
-        if backend_of(task) != "rig":
-            raise ValueError(f"{args.task} is not a rig task")
-        config = rig_config.load(args.rig_config)
-        if args.scripted:
-            leaders = [scripted(task.env_name, args.segment_s) for _ in range(args.n)]
-            between = None
-        else:
-            ips = [ip.strip() for ip in args.leaders.split(",") if ip.strip()]
-            leaders = [DriverLeaders(ips, args.seconds) for _ in range(args.n)]
-            between = lambda n: input(f"demonstration {n + 1} of {args.n}: arrange the scene, take the leaders, "  # noqa: E731
-                                      "press Enter to start ")
-        episodes = record(config, task.env_name, task.intent, leaders, Path(args.out), approach_s=args.approach_s,
-                          between=between)
-    except (ValueError, RecordingFailed) as exc:
-        raise SystemExit(f"error: {exc}") from None
-    print(f"wrote {len(episodes)} demonstrations of {args.task} to {args.out}: "
-          + ", ".join(f"{len(e)} steps" for e in episodes) + f"; upload: encore demos add {args.out} --task {args.task}")
-
-
-if __name__ == "__main__":
-    main()
