@@ -39,12 +39,13 @@ class Settings(BaseSettings):
     # on two cores the reads' p99 went from 1.6 s to 0.3 s, and the episodes done from 297 to 306).
     worker_nice: int = Field(default=10, ge=0, le=19, description="niceness a worker adds to its own (0: none)")
 
-    # Requests do their database work on threads; at most this many hold a session at once (the rest
-    # wait for one without holding a thread), and the server's connection pool is this size.
     # Each HTTP process has its own GIL: one process at half a core's work (50 agents polling) queues its
     # requests behind each other; two halve that (bench/load.py: status p99 310 -> 80 ms on two cores).
     http_processes: int = Field(default_factory=lambda: min(2, os.cpu_count() or 1), ge=1, le=64,
                                 description="processes serving HTTP, sharing one socket")
+    # Requests do their database work on threads; at most this many hold a session at once (the rest
+    # wait for one without holding a thread), and the server's connection pool is this size (shared
+    # among the HTTP processes).
     http_threads: int = Field(default=40, ge=1, le=1000, description="requests served at once with a database "
                               "session (threads, and connections in the server's pool)")
 
