@@ -129,7 +129,7 @@ def test_the_recorded_tool_poses_are_what_eef_reports_at_those_joints(rig, recor
                 unit.start_joints(obs[f"robot{i}_joint_pos"][t], 0.6)
                 unit.start_jaw(obs[f"robot{i}_gripper_qpos"][t][0] * 2, 0.6)
             time.sleep(1.0)
-            settled = time.monotonic() + 3.0  # the wrist may take longer coming from afar (or on a busy machine)
+            settled = time.monotonic() + 6.0  # the wrist may take longer coming from afar (or on a busy machine)
             while time.monotonic() < settled and any(np.abs(unit.joints() - obs[f"robot{i}_joint_pos"][t]).max()
                                                      >= JOINT_TOLERANCE_RAD for i, unit in enumerate(backend.units)):
                 time.sleep(0.1)

@@ -24,6 +24,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from worker.distill.frames import Model, ModelError, wxyz_to_matrix
 
 POSE_BLOCK = 7  # per arm: x, y, z, rx, ry, rz, grip
+GRIP = "grip: -1 opens, +1 closes, 0 holds the jaw"  # the last of an arm's components: robosuite's grip command
+JAW_WIDTH = "jaw: the jaw width commanded, metres"  # or the rig's jaw width
 
 
 @dataclass(frozen=True)
@@ -173,15 +175,10 @@ def reached_poses(actions: np.ndarray, arms: dict, control_period: float,
                                                 Rotation.from_matrix(wxyz_to_matrix(arms[arm].eef_quat[0])).as_rotvec(),
                                                 [0.0]]) for arm in names])
         split = within_steps(out, start, max_step)
-        source += (f"; a step that moved a tool more than {max_step:.4f} m (the backend's act_step_m) is split into equal ones ({len(split) - len(out)} rows added)")
+        source += (f"; a step that moved a tool more than {max_step:.4f} m (the backend's act_step_m) is split "
+                   f"into equal ones ({len(split) - len(out)} rows added)")
         out = split
-    components = []
-    for arm in names:
-        components += [f"{arm} {axis}: tool position, metres, absolute, robot0 base frame" for axis in "xyz"]
-        components += [f"{arm} r{axis}: tool rotation as an axis-angle vector, radians, absolute, robot0 base frame"
-                       for axis in "xyz"]
-        components.append(f"{arm} jaw: the jaw width commanded, metres")
-    return out, _described(out, components, control_period, source)
+    return out, _described(out, pose_components(names, JAW_WIDTH), control_period, source)
 
 
 def within_steps(rows: np.ndarray, start: np.ndarray, max_step: float) -> np.ndarray:
@@ -202,13 +199,13 @@ def within_steps(rows: np.ndarray, start: np.ndarray, max_step: float) -> np.nda
     return np.array(split)
 
 
-def pose_components(arms: list[str]) -> list[str]:
+def pose_components(arms: list[str], jaw: str = GRIP) -> list[str]:
     parts = []
     for arm in arms:
         parts += [f"{arm} {axis}: tool position, metres, absolute, robot0 base frame" for axis in "xyz"]
         parts += [f"{arm} r{axis}: tool rotation as an axis-angle vector, radians, absolute, robot0 base frame"
                   for axis in "xyz"]
-        parts.append(f"{arm} grip: -1 opens, +1 closes, 0 holds the jaw")
+        parts.append(f"{arm} {jaw}")
     return parts
 
 
