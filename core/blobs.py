@@ -42,6 +42,7 @@ class BlobStore:
 # What workers store with each episode's result (worker/video.py writes them under these names).
 FRAMES, FRAME_SUFFIX = "frames", ".jpg"
 VIDEOS, VIDEO_SUFFIX, VIDEO_MEDIA_TYPE = "videos", ".webm", "video/webm"
+MEDIA_CACHE = "private, max-age=31536000, immutable"  # HTTP caching of a blob: content-addressed, behind a key
 # A task's start frame per axis (rendered by a worker's start_frames job, served by the dashboard), by name:
 # <data_dir>/start-frames/<task>.<axis>.<spec key>.png
 START_FRAMES = "start-frames"

@@ -9,9 +9,7 @@ from typing import Annotated
 from fastapi import APIRouter, Form, Request
 from fastapi.responses import FileResponse, RedirectResponse
 
-from core.blobs import FRAME_SUFFIX, FRAMES
-from server.errors import NotFound
-from server.runs.visibility import visible_initial_frame
+from core.blobs import FRAME_SUFFIX, MEDIA_CACHE
 from server.trials import service as trials
 from server.trials.endpoints import Number
 from server.trials.schemas import band_out
@@ -128,10 +126,6 @@ def judge_trial(cell_id: str, number: Number, request: Request, success: Annotat
 @page
 def initial_frame(cell_id: str, number: Number, name: str, request: Request):
     with signed_in(request) as (session, principal):
-        found = trials.band(session, principal, cell_id)
-        episode = trials.episode_of(found, number)
-        sha = name.removesuffix(FRAME_SUFFIX)
-        path = blob_store(request).path(FRAMES, sha, FRAME_SUFFIX)
-        if not visible_initial_frame(principal, found.run, episode, sha) or not path.exists():
-            raise NotFound(f"trial {number} of {cell_id} has no initial frame {sha[:16]}")
-    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=31536000, immutable"})
+        path = trials.initial_frame(session, principal, blob_store(request), cell_id, number,
+                                    name.removesuffix(FRAME_SUFFIX))
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": MEDIA_CACHE})

@@ -16,7 +16,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, PlainTextResponse, StreamingResponse
 
 from sandbox.api_spec import CALLS
-from core.blobs import FRAME_SUFFIX, FRAMES, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS
+from core.blobs import FRAME_SUFFIX, FRAMES, MEDIA_CACHE, VIDEO_MEDIA_TYPE, VIDEO_SUFFIX, VIDEOS
 from server.catalog import service as catalog
 from server.errors import DomainError, NotFound
 from server.params import RowId, Seed
@@ -36,7 +36,6 @@ FAMILIES = {name: call.family for name, call in CALLS.items()}
 EVENTS_POLL_SECONDS = 0.5
 EVENTS_MAX_SECONDS = 600.0  # then the browser reconnects (retry below)
 EVENTS_KEEPALIVE_SECONDS = 15.0
-MEDIA_CACHE = "private, max-age=31536000, immutable"  # content-addressed, and behind the key
 
 
 def _visible_episode(session, principal, run_id: int, seed: int):

@@ -5,7 +5,7 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import FileResponse
 
-from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
+from core.blobs import FRAME_SUFFIX, FRAMES, MEDIA_CACHE, BlobStore
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import NotFound
 from server.openapi import errors
@@ -66,4 +66,4 @@ def get_frame(run_id: RowId, seed: Seed, sha256: FrameSha, request: Request, ses
     path = BlobStore(request.app.state.settings.data_dir).path(FRAMES, sha256, FRAME_SUFFIX)
     if not visible_frame(principal, episode.run, episode, sha256) or not path.exists():
         raise NotFound(f"episode {seed} of run {run_id} has no frame {sha256[:16]}")
-    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=31536000, immutable"})
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": MEDIA_CACHE})

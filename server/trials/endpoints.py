@@ -5,13 +5,11 @@ from typing import Annotated
 from fastapi import APIRouter, Path, Request
 from fastapi.responses import FileResponse
 
-from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
+from core.blobs import MEDIA_CACHE, BlobStore
 
 from server.dependencies import PrincipalDep, SessionDep
-from server.errors import NotFound
 from server.openapi import errors
 from server.params import MAX_INT
-from server.runs.visibility import visible_initial_frame
 from server.trials import service
 from server.trials.schemas import BandOut, JudgmentIn, band_out
 
@@ -47,9 +45,6 @@ def judge(cell_id: str, number: Number, body: JudgmentIn, session: SessionDep, p
 def get_initial_frame(cell_id: str, number: Number, sha256: FrameSha, request: Request, session: SessionDep,
                       principal: PrincipalDep):
     """A frame of the trial's recorded initial state, by the sha256 its `initial_state` lists."""
-    found = service.band(session, principal, cell_id)
-    episode = service.episode_of(found, number)
-    path = BlobStore(request.app.state.settings.data_dir).path(FRAMES, sha256, FRAME_SUFFIX)
-    if not visible_initial_frame(principal, found.run, episode, sha256) or not path.exists():
-        raise NotFound(f"trial {number} of {cell_id} has no initial frame {sha256[:16]}")
-    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": "private, max-age=31536000, immutable"})
+    path = service.initial_frame(session, principal, BlobStore(request.app.state.settings.data_dir), cell_id, number,
+                                 sha256)
+    return FileResponse(path, media_type="image/jpeg", headers={"Cache-Control": MEDIA_CACHE})

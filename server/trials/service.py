@@ -15,10 +15,12 @@ included, until every trial is judged (server/runs/visibility.released); then th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
 
+from core.blobs import FRAME_SUFFIX, FRAMES, BlobStore
 from core.database import utcnow
 from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
@@ -26,7 +28,7 @@ from core.models.runs import Episode, EpisodeState, Run
 from core.models.trials import Trial, TrialState
 from server.auth.service import Principal
 from server.errors import Conflict, Forbidden, Invalid, NotFound
-from server.runs.visibility import is_operator
+from server.runs.visibility import is_operator, visible_initial_frame
 
 MAX_NOTE_CHARS = 2000
 
@@ -93,9 +95,15 @@ def _trial(found: Band, number: int) -> Trial:
                    f"{found.trials[0].number}-{found.trials[-1].number}")
 
 
-def episode_of(found: Band, number: int) -> Episode:
-    """The episode of trial `number` (404 for a number outside the band)."""
-    return found.episodes[_trial(found, number).number]
+def initial_frame(session: Session, principal: Principal, blobs: BlobStore, cell_id: str, number: int,
+                  sha256: str) -> Path:
+    """The file of a frame of trial `number`'s recorded initial state, for a caller who may see it (else 404)."""
+    found = band(session, principal, cell_id)
+    episode = found.episodes[_trial(found, number).number]
+    path = blobs.path(FRAMES, sha256, FRAME_SUFFIX)
+    if not visible_initial_frame(principal, found.run, episode, sha256) or not path.exists():
+        raise NotFound(f"trial {number} of {cell_id} has no initial frame {sha256[:16]}")
+    return path
 
 
 def confirm(session: Session, principal: Principal, cell_id: str, number: int) -> Trial:
