@@ -161,20 +161,18 @@ def reached_poses(actions: np.ndarray, arms: dict, control_period: float,
                                  f"width for each of its {len(names)} arms", "control_period_s": period}
     if any(arms[arm].eef_quat is None for arm in names):
         return None, {"omitted": "the file records no tool rotation, which act()'s poses need", "control_period_s": period}
-    out = np.empty_like(actions)
+    recorded = actions.copy()  # each step's recorded tool pose, and its jaw width command
     for i, arm in enumerate(names):
-        signals, block = arms[arm], slice(POSE_BLOCK * i, POSE_BLOCK * (i + 1))
-        after = np.minimum(np.arange(len(actions)) + 1, len(actions) - 1)
-        out[:, block.start:block.start + 3] = signals.eef_pos[after]
-        out[:, block.start + 3:block.start + 6] = Rotation.from_matrix(wxyz_to_matrix(signals.eef_quat[after])).as_rotvec()
-        out[:, block.start + 6] = actions[:, block.stop - 1]
+        block = POSE_BLOCK * i
+        recorded[:, block:block + 3] = arms[arm].eef_pos
+        recorded[:, block + 3:block + 6] = Rotation.from_matrix(wxyz_to_matrix(arms[arm].eef_quat)).as_rotvec()
+    out = recorded[np.minimum(np.arange(len(actions)) + 1, len(actions) - 1)]
+    jaws = np.arange(POSE_BLOCK - 1, actions.shape[1], POSE_BLOCK)
+    out[:, jaws] = actions[:, jaws]
     source = ("the tool pose each arm was recorded at one step later (the file's actions command joints, which "
               "act() does not take) and the step's jaw width command")
     if max_step is not None:
-        start = np.concatenate([np.concatenate([arms[arm].eef_pos[0],
-                                                Rotation.from_matrix(wxyz_to_matrix(arms[arm].eef_quat[0])).as_rotvec(),
-                                                [0.0]]) for arm in names])
-        split = within_steps(out, start, max_step)
+        split = within_steps(out, recorded[0], max_step)
         source += (f"; a step that moved a tool more than {max_step:.4f} m (the backend's act_step_m) is split "
                    f"into equal ones ({len(split) - len(out)} rows added)")
         out = split

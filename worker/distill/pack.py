@@ -154,9 +154,8 @@ def _gripper_events(demo_file: DemoFile, actions: np.ndarray, channels: dict[str
     signs = actions.copy()
     for channel in channels.values():
         signs[:, channel] = width_grip_signs(actions[:, channel])
-    channel_of = dict(channels)
-    return [replace(e, command_before=float(actions[e.t - 1, channel_of[e.arm]]),
-                    command_after=float(actions[e.t, channel_of[e.arm]])) for e in gripper_events(signs, channels)]
+    return [replace(e, command_before=float(actions[e.t - 1, channels[e.arm]]),
+                    command_after=float(actions[e.t, channels[e.arm]])) for e in gripper_events(signs, channels)]
 
 
 def _views(demo: Demo, steps: list[int], renderer) -> dict[int, dict[str, np.ndarray]]:
