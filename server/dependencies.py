@@ -1,9 +1,12 @@
-"""Request-scoped dependencies: a database session per request, and the caller's identity."""
+"""Request-scoped dependencies: a database session per request, and the caller's identity.
+
+The API's sync endpoints get both in one worker thread through server.routing.OneThreadRoute
+(in_one_thread); the dependencies below serve the async endpoints."""
 
 from __future__ import annotations
 
-from collections.abc import AsyncIterator
-from typing import Annotated
+from collections.abc import AsyncIterator, Callable
+from typing import Annotated, TypeVar
 
 import anyio
 import anyio.to_thread
@@ -11,8 +14,11 @@ from fastapi import Depends, Request, Security
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from sqlalchemy.orm import Session
 
+from core.database import transaction
 from server.auth.service import Principal, authenticate
 from server.errors import Forbidden, Unauthorized
+
+T = TypeVar("T")
 
 
 async def get_session(request: Request) -> AsyncIterator[Session]:
@@ -32,6 +38,17 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
                 await _outside_the_limit(_abandon, session)
             raise
         await _outside_the_limit(_finish, session)
+
+
+async def in_one_thread(request: Request, work: Callable[[Session], T]) -> T:
+    """`work(session)` and its commit in one worker thread, after a database slot (as get_session)."""
+    async with request.app.state.database_slots:
+        return await anyio.to_thread.run_sync(_committed, request.app.state.sessions, work)
+
+
+def _committed(sessions, work: Callable[[Session], T]) -> T:
+    with transaction(sessions) as session:
+        return work(session)
 
 
 def _finish(session: Session) -> None:
@@ -64,23 +81,28 @@ SessionDep = Annotated[Session, Depends(get_session, scope="function")]
 BEARER = HTTPBearer(auto_error=False, description="an Encore API key (admin or agent)")
 
 
-def get_principal(request: Request, session: SessionDep,
-                  _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None) -> Principal:
+def caller(request: Request, session: Session, *, admin: bool = False) -> Principal:
     """The caller, from `Authorization: Bearer <key>` (the document's security scheme), an X-API-Key
-    header or the dashboard's cookie."""
+    header or the dashboard's cookie; with `admin`, only an admin."""
     key = presented_key(request)
     if not key:
         raise Unauthorized("missing API key: send it as 'Authorization: Bearer <key>'")
     principal = authenticate(session, key)
     if principal is None:
         raise Unauthorized("invalid or revoked API key")
-    return principal
-
-
-def get_admin(principal: Annotated[Principal, Depends(get_principal)]) -> Principal:
-    if not principal.is_admin:
+    if admin and not principal.is_admin:
         raise Forbidden("this needs an admin key")
     return principal
+
+
+def get_principal(request: Request, session: SessionDep,
+                  _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None) -> Principal:
+    return caller(request, session)
+
+
+def get_admin(request: Request, session: SessionDep,
+              _bearer: Annotated[HTTPAuthorizationCredentials | None, Security(BEARER)] = None) -> Principal:
+    return caller(request, session, admin=True)
 
 
 PrincipalDep = Annotated[Principal, Depends(get_principal)]

@@ -7,8 +7,9 @@ from server.agents.schemas import SessionDetail, SessionIn, SessionOut
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.openapi import errors
 from server.params import RowId
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["agent sessions"])
+router = APIRouter(tags=["agent sessions"], route_class=OneThreadRoute)
 
 
 @router.post("/cells/{cell_id}/agent-sessions", response_model=SessionOut, status_code=202,

@@ -6,8 +6,9 @@ from server.auth import service
 from server.auth.schemas import KeyIn, KeyOut, NewKeyOut, WhoAmI
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.openapi import errors
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["keys"])
+router = APIRouter(tags=["keys"], route_class=OneThreadRoute)
 
 
 @router.post("/keys", response_model=NewKeyOut, status_code=201, responses=errors(400, 403, 404, 422))

@@ -7,8 +7,9 @@ from server.catalog.schemas import BriefOut, CellOut, DevelopmentIn, Development
 from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.openapi import errors
 from server.packs.service import packs_of, packs_state
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["catalog"])
+router = APIRouter(tags=["catalog"], route_class=OneThreadRoute)
 
 
 @router.get("/tasks", response_model=list[TaskOut], responses=errors())

@@ -8,8 +8,9 @@ from server.jobs.schemas import JobOut
 from server.jobs.service import get_job, job_out
 from server.openapi import errors
 from server.params import RowId
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["jobs"])
+router = APIRouter(tags=["jobs"], route_class=OneThreadRoute)
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut, responses=errors(404))

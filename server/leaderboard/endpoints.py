@@ -6,8 +6,9 @@ from fastapi.responses import PlainTextResponse
 from server.dependencies import PrincipalDep, SessionDep
 from server.leaderboard import service
 from server.openapi import errors
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["leaderboard"])
+router = APIRouter(tags=["leaderboard"], route_class=OneThreadRoute)
 
 
 @router.get("/leaderboard", responses=errors())

@@ -18,8 +18,9 @@ from server.jobs.service import job_out
 from server.openapi import errors
 from server.packs import service
 from server.packs.schemas import AnalysisIn, DemonstrationOut, PackOut
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["demonstrations and packs"])
+router = APIRouter(tags=["demonstrations and packs"], route_class=OneThreadRoute)
 
 MEDIA = {".png": "image/png", ".json": "application/json", ".npy": "application/octet-stream"}
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"

@@ -12,8 +12,9 @@ from server.openapi import errors
 from server.params import VersionRef
 from server.programs import service
 from server.programs.schemas import VersionDetail, VersionIn, VersionOut
+from server.routing import OneThreadRoute
 
-router = APIRouter(tags=["programs"])
+router = APIRouter(tags=["programs"], route_class=OneThreadRoute)
 
 # Room for JSON escaping or multipart framing around a program at the size limit.
 MAX_BODY_BYTES = 4 * MAX_SOURCE_BYTES + 16 * 1024

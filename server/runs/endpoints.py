@@ -10,11 +10,12 @@ from server.dependencies import AdminDep, PrincipalDep, SessionDep
 from server.errors import NotFound
 from server.openapi import errors
 from server.params import Limit, RowId, Seed, VersionRef
+from server.routing import OneThreadRoute
 from server.runs import service
 from server.runs.schemas import EpisodeDetail, RunIn, RunOut
 from server.runs.visibility import released, visible_episode, visible_frame, visible_run
 
-router = APIRouter(tags=["runs"])
+router = APIRouter(tags=["runs"], route_class=OneThreadRoute)
 FrameSha = Annotated[str, Path(pattern=r"^[0-9a-f]{64}$", description="a frame's sha256, as the trace lists it")]
 
 

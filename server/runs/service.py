@@ -4,7 +4,7 @@ import random
 
 from sqlalchemy import select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, defer, joinedload, selectinload
+from sqlalchemy.orm import Session, defer, joinedload
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog import development
@@ -116,11 +116,11 @@ EPISODE_DETAIL = (Episode.trace, Episode.output, Episode.environment, Episode.ti
 def get_run(session: Session, principal: Principal, run_id: int, *, summary: bool = False) -> Run:
     """The run; with `summary`, its episodes without EPISODE_DETAIL (for its view, not an episode's)."""
     # Loaded here, then found in the session by get_in_scope's scope check (held: the session's map is weak).
-    loaded = session.scalars(select(Run).where(Run.id == run_id).options(
-        selectinload(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
+    loaded = session.scalars(select(Run).where(Run.id == run_id).options(  # one query, one round trip
+        joinedload(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
         joinedload(Run.version).load_only(ProgramVersion.number),  # the view's version_ref, not the source
         joinedload(Run.cell).load_only(Cell.dev_feedback),
-    )).all() if summary else None
+    )).unique().all() if summary else None
     run = get_in_scope(session, principal, Run, run_id, "run")
     del loaded
     return run

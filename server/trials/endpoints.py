@@ -10,10 +10,11 @@ from core.blobs import MEDIA_CACHE, BlobStore
 from server.dependencies import PrincipalDep, SessionDep
 from server.openapi import errors
 from server.params import MAX_INT
+from server.routing import OneThreadRoute
 from server.trials import service
 from server.trials.schemas import BandOut, JudgmentIn, band_out
 
-router = APIRouter(tags=["trials"])
+router = APIRouter(tags=["trials"], route_class=OneThreadRoute)
 Number = Annotated[int, Path(ge=0, le=MAX_INT, description="a trial's number (its episode's seed)")]
 FrameSha = Annotated[str, Path(pattern=r"^[0-9a-f]{64}$", description="a frame's sha256, as the initial state lists it")]
 
