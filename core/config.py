@@ -34,10 +34,11 @@ class Settings(BaseSettings):
     # A worker, its zygote and its programs share one CPU: a request then crosses no CPU boundary
     # (~10 us a hop instead of ~80 us on these VMs). `encore serve` gives local worker i CPU i mod n.
     cpu: int | None = None
-    # Workers run below the server's scheduling priority: where they share a machine with it, requests are
-    # answered first (a worker at full CPU otherwise puts a status read behind its time slice; at 50 agents
-    # on two cores the reads' p99 went from 1.6 s to 0.3 s, and the episodes done from 297 to 306).
-    worker_nice: int = Field(default=10, ge=0, le=19, description="niceness a worker adds to its own (0: none)")
+    # Workers run at the lowest scheduling priority: where they share a machine with the server, a request
+    # that wakes up takes the CPU at once. At +10 it still waited for a worker's time slice (p99 3.7 ms per
+    # wakeup on this kernel, 0.2 ms at +19), several times a request: at 50 agents on two cores, status p99
+    # 1.6 s with none, 0.07-0.26 s at +10, 39-56 ms at +19 (SQLite, PostgreSQL), and more episodes done.
+    worker_nice: int = Field(default=19, ge=0, le=19, description="niceness a worker adds to its own (0: none)")
 
     # Each HTTP process has its own GIL: one process at half a core's work (50 agents polling) queues its
     # requests behind each other; two halve that (bench/load.py: status p99 310 -> 80 ms on two cores).

@@ -82,7 +82,7 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
             .scalar_subquery()
         )
         row = session.execute(
-            update(Episode)
+            _update(Episode)
             .where(Episode.id == next_queued, Episode.state == EpisodeState.QUEUED)
             .values(
                 state=EpisodeState.LEASED,
@@ -96,15 +96,18 @@ def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
             return None
         job = _job(session, row.id, row.attempt, owner)
         served_at = now - SEALED_HEAD_START if job.kind == "sealed" else now
-        session.execute(update(Cell).where(Cell.id == job.cell_id).values(last_served_at=served_at))
-        session.execute(update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
+        session.execute(_update(Cell).where(Cell.id == job.cell_id).values(last_served_at=served_at))
+        session.execute(_update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
         return job
 
 
 def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
-    # One query: the episode's seed (not its result columns) and what its run, version, cell and task say.
-    seed, run, version, cell, task, backend = session.execute(
-        select(Episode.seed, Run, ProgramVersion, Cell, Task, Suite.backend)
+    # One query, of columns only (no rows for the session to track): the episode's seed and what its run,
+    # version, cell and task say.
+    row = session.execute(
+        select(Episode.seed, Run.id.label("run_id"), Run.kind, ProgramVersion.source, ProgramVersion.sha256,
+               Cell.id.label("cell_id"), Cell.env_name.label("cell_env_name"), Cell.scene, Cell.budgets,
+               Task.env_name, Task.horizon, Task.cameras, Task.objects, Suite.backend)
         .join(Run, Episode.run_id == Run.id)
         .join(ProgramVersion, Run.version_id == ProgramVersion.id)
         .join(Cell, Run.cell_id == Cell.id)
@@ -113,11 +116,17 @@ def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
         .where(Episode.id == episode_id)
     ).one()
     return Job(
-        episode_id=episode_id, attempt=attempt, owner=owner, run_id=run.id, cell_id=cell.id, kind=run.kind,
-        seed=seed, backend=backend, env_name=cell.env_name or task.env_name, horizon=task.horizon,
-        cameras=list(task.cameras), scene=dict(cell.scene), objects=dict(task.objects), budgets=dict(cell.budgets),
-        source=version.source, sha256=version.sha256,
+        episode_id=episode_id, attempt=attempt, owner=owner, run_id=row.run_id, cell_id=row.cell_id, kind=row.kind,
+        seed=row.seed, backend=row.backend, env_name=row.cell_env_name or row.env_name, horizon=row.horizon,
+        cameras=list(row.cameras), scene=dict(row.scene), objects=dict(row.objects), budgets=dict(row.budgets),
+        source=row.source, sha256=row.sha256,
     )
+
+
+def _update(model):
+    # For statements whose session holds no rows: nothing in it to synchronize (the ORM's default looks
+    # through the session for every statement, a millisecond of a worker's time per episode).
+    return update(model).execution_options(synchronize_session=False)
 
 
 def _held(job: Job):
@@ -129,9 +138,9 @@ def renew(factory: sessionmaker[Session], job: Job, lease_seconds: float) -> boo
     now = utcnow()
     with transaction(factory) as session:
         result = session.execute(
-            update(Episode).where(*_held(job)).values(lease_expires_at=now + timedelta(seconds=lease_seconds))
+            _update(Episode).where(*_held(job)).values(lease_expires_at=now + timedelta(seconds=lease_seconds))
         )
-        session.execute(update(Worker).where(Worker.id == job.owner).values(heartbeat_at=now))
+        session.execute(_update(Worker).where(Worker.id == job.owner).values(heartbeat_at=now))
         return result.rowcount == 1
 
 
@@ -140,7 +149,7 @@ def record_result(factory: sessionmaker[Session], job: Job, result: dict) -> boo
     values = {name: result[name] for name in RESULT_FIELDS} | {name: result.get(name) for name in OPTIONAL_RESULT_FIELDS}
     with transaction(factory) as session:
         written = session.execute(
-            update(Episode)
+            _update(Episode)
             .where(*_held(job))
             .values(**values, state=EpisodeState.DONE, lease_owner=None, lease_expires_at=None, finished_at=utcnow())
         ).rowcount == 1
@@ -155,7 +164,7 @@ def record_video(factory: sessionmaker[Session], job: Job, sha256: str) -> bool:
     result of this attempt; False if the episode holds another attempt's result by now."""
     with transaction(factory) as session:
         return session.execute(
-            update(Episode)
+            _update(Episode)
             .where(Episode.id == job.episode_id, Episode.attempt == job.attempt, Episode.state == EpisodeState.DONE)
             .values(video=sha256)
         ).rowcount == 1
@@ -173,7 +182,7 @@ def release(factory: sessionmaker[Session], job: Job) -> None:
     """Give an episode back untouched (the worker is shutting down)."""
     with transaction(factory) as session:
         session.execute(
-            update(Episode).where(*_held(job)).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None)
+            _update(Episode).where(*_held(job)).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None)
         )
         _worker_idle(session, job.owner)
 
@@ -204,7 +213,7 @@ def _fail_attempt(session: Session, episode_id: int, attempt: int, error: str, m
                    "success": None, "finished_at": utcnow()}
     else:
         values |= {"state": EpisodeState.QUEUED}
-    written = session.execute(update(Episode).where(
+    written = session.execute(update(Episode).where(  # the session holds the episode: the ORM keeps it in step
         Episode.id == episode_id, Episode.attempt == attempt, Episode.state == EpisodeState.LEASED
     ).values(**values)).rowcount == 1
     if written and values["state"] == EpisodeState.FAILED:
@@ -221,7 +230,7 @@ def _finish_run_if_complete(session: Session, run_id: int) -> None:
         )
     )
     if unfinished == 0:
-        session.execute(update(Run).where(Run.id == run_id, Run.finished_at.is_(None)).values(finished_at=utcnow()))
+        session.execute(_update(Run).where(Run.id == run_id, Run.finished_at.is_(None)).values(finished_at=utcnow()))
 
 
 def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: dict) -> None:
@@ -234,8 +243,8 @@ def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: 
 
 def heartbeat(factory: sessionmaker[Session], owner: str) -> None:
     with transaction(factory) as session:
-        session.execute(update(Worker).where(Worker.id == owner).values(heartbeat_at=utcnow()))
+        session.execute(_update(Worker).where(Worker.id == owner).values(heartbeat_at=utcnow()))
 
 
 def _worker_idle(session: Session, owner: str) -> None:
-    session.execute(update(Worker).where(Worker.id == owner).values(episode_id=None, heartbeat_at=utcnow()))
+    session.execute(_update(Worker).where(Worker.id == owner).values(episode_id=None, heartbeat_at=utcnow()))

@@ -124,10 +124,9 @@ def test_sigterm_stops_the_server_its_workers_and_zygotes_and_hands_the_episode_
         processes = workers_ready(server, 2)
         assert len(processes) >= 6 and any(jailed(pid) for pid in processes)  # server, 2 workers, 2 zygotes, the program
         assert len(http_processes(server.process.pid)) == min(2, os.cpu_count())  # ENCORE_HTTP_PROCESSES' default
-        # below the server's priority (ENCORE_WORKER_NICE, 10): workers, their zygotes and the program
+        # the lowest priority (ENCORE_WORKER_NICE, 19): workers, their zygotes and the program
         below = [pid for worker in worker_processes(server.process.pid) for pid in tree(worker)]
-        assert all(niceness(pid) >= min(19, niceness(server.process.pid) + 10) for pid in below), \
-            {pid: niceness(pid) for pid in processes}
+        assert all(niceness(pid) == 19 for pid in below), {pid: niceness(pid) for pid in processes}
         started = time.monotonic()
         server.process.send_signal(signal.SIGTERM)
         gone_within(processes, started)

@@ -2,6 +2,8 @@
 same motions take both along the same trajectory, bit for bit; a world whose model is drawn from the seed
 is rebuilt. And the episode video, drawn after the result is recorded, is attached to it."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -128,6 +130,7 @@ def test_the_video_process_draws_what_the_worker_would_draw(tmp_path):
             videos.submit(seed, world.model, recorder.recording())
             worlds.give_back(world, key)
         drawn = {seed: sha256 for seed, sha256, _ in videos.finished(wait=True, timeout=60)}
+        assert os.sched_getscheduler(videos._process.pid) == os.SCHED_IDLE  # below the workers' niceness 19
     finally:
         videos.close()
         worlds.close()

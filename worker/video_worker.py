@@ -138,6 +138,10 @@ def _main(conn, data_dir: str) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the worker, which then stops this process
     os.sched_setaffinity(0, range(os.cpu_count() or 1))  # any CPU, not the worker's alone
     os.nice(19)
+    try:  # below the workers, which run at niceness 19 too: it takes only a CPU that nothing else wants
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except OSError:
+        pass
     import worker  # noqa: F401  (headless rendering before mujoco)
     from core.blobs import BlobStore
 
