@@ -101,6 +101,7 @@ class WorkerLoop:
         self.blobs = BlobStore(settings.data_dir)
         self._analysis_zygote = None  # started on the first analysis job
         self.capabilities: dict[str, dict] | None = None  # known once run() has looked (None: claim anything)
+        self.readable = readable_files()  # the ingest jobs it takes beside its capabilities' (rig recordings)
         self._last_reap = 0.0
 
     def on_signal(self, *_):
@@ -187,7 +188,7 @@ class WorkerLoop:
     def step_job(self) -> bool:
         """Claim a job (an ingest only if this worker has the task's backend, or can read its files) and run it."""
         work = jobs.claim_job(self.factory, self.owner, self.settings.lease_seconds, backends=self.capabilities,
-                              kinds=JOB_KINDS, readable=readable_files())
+                              kinds=JOB_KINDS, readable=self.readable)
         if work is None:
             return False
         self.busy, self.work = True, work

@@ -49,8 +49,9 @@ class Descriptor:
     # False: nothing to replay a demonstration's states on (a real robot), so a file must carry its camera
     # frames and its arms' signals
     replays_states: bool = True
-    # the most one act() step may move a tool (m; None: no such limit): the act() rows distilled for a pack
-    # are split to stay within it, so a program can pass them on one after another
+    # the most a pack's distilled act() row may move a tool from the row before (m; None: rows as recorded):
+    # longer steps are split, so a program can pass the rows to act() one after another (act() itself
+    # takes more per step: the rig's SafetyLimits.act_step_m)
     act_step_m: float | None = None
 
     def declared_here(self, environ) -> bool:

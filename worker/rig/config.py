@@ -44,12 +44,12 @@ class SafetyLimits:
     grip_seconds: float = 0.6  # time the jaw is given to reach its target (it stops early on an object)
     max_jaw_effort_n: float = 100.0  # what the gripper() effort is reported relative to
     settle_seconds: float = 0.5  # after a motion's timed end, for the tool to come within tolerance
+    position_tolerance_m: float = 0.003
+    trajectory_check_samples: int = 50  # the driver checks this many points of each motion for IK first
 
     def act_step_m(self, period: float) -> float:
         """The most one act() tick of `period` seconds may move a tool: twice what the speed limit allows."""
         return self.max_speed_m_s * period * 2
-    position_tolerance_m: float = 0.003
-    trajectory_check_samples: int = 50  # the driver checks this many points of each motion for IK first
 
 
 @dataclass(frozen=True)

@@ -56,12 +56,13 @@ class Recorder:
         self.config = config
         self.cameras = [camera.name for camera in config.cameras]
         self.backend = RigBackend(env_name, 0, horizon=1 << 30, cameras=self.cameras, scene={}, config=config)
+        self.calibration: dict[str, dict] = {}  # each camera's K and T_base_cam, from its first frame
 
     def demonstrate(self, leader: Leader, approach_s: float = APPROACH_S, seed: int = 0) -> hdf5.Episode:
         episode = hdf5.Episode(model_file="", seed=seed)
         try:
             self._approach(leader, approach_s)
-            self._follow(leader, episode)
+            late = self._follow(leader, episode)
         except EpisodeEnded as ended:  # a controller fault read by the backend, which has halted both arms
             raise RecordingFailed(f"the recording stopped: {ended.detail}") from None
         except ArmFault as fault:  # one that a command met
@@ -72,7 +73,8 @@ class Recorder:
             raise
         if len(episode) < 2:
             raise RecordingFailed("the leader gave fewer than two steps")
-        episode.attrs = self._attrs(episode)
+        episode.attrs = {"cameras": json.dumps(self.calibration), "rig": self.config.name, "late_steps": late,
+                         "versions": json.dumps(self.backend.versions())}
         return episode
 
     def _approach(self, leader: Leader, seconds: float) -> None:
@@ -82,7 +84,8 @@ class Recorder:
         self._send(first, seconds)
         time.sleep(seconds + SETTLE_S)
 
-    def _follow(self, leader: Leader, episode: hdf5.Episode) -> None:
+    def _follow(self, leader: Leader, episode: hdf5.Episode) -> int:
+        """Each step's signals and command, until the leader is done; returns how many steps were late."""
         started = next_tick = time.monotonic()
         late = 0
         while (command := leader.command(time.monotonic() - started)) is not None:
@@ -95,7 +98,7 @@ class Recorder:
                 late += 1
                 next_tick = time.monotonic()
             time.sleep(max(next_tick - time.monotonic(), 0.0))
-        episode.attrs["late_steps"] = late
+        return late
 
     def _observe(self) -> dict[str, np.ndarray]:
         obs = self.backend.robot_observation()
@@ -109,6 +112,8 @@ class Recorder:
         for cam in self.cameras:
             frame = self.backend.capture(cam)
             obs[f"{cam}_image"], obs[f"{cam}_depth"] = frame["rgb"], frame["depth"].astype(np.float32)
+            if cam not in self.calibration:
+                self.calibration[cam] = {"K": frame["K"].tolist(), "T_base_cam": frame["T_base_cam"].tolist()}
         return obs
 
     def _send(self, command, seconds: float) -> None:
@@ -118,12 +123,6 @@ class Recorder:
         for unit, (joints, jaw) in zip(self.backend.units, command):
             unit.start_joints(joints, seconds)
             unit.start_jaw(float(np.clip(jaw, 0.0, max_jaw)), seconds)
-
-    def _attrs(self, episode: hdf5.Episode) -> dict:
-        frames = {cam: self.backend.capture(cam) for cam in self.cameras}
-        cameras = {cam: {"K": f["K"].tolist(), "T_base_cam": f["T_base_cam"].tolist()} for cam, f in frames.items()}
-        return {"cameras": json.dumps(cameras), "rig": self.config.name, "late_steps": episode.attrs.get("late_steps", 0),
-                "versions": json.dumps(self.backend.versions())}
 
     def close(self) -> None:
         self.backend.close()
