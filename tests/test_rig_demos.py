@@ -21,6 +21,7 @@ pytest.importorskip("trossen_arm", reason="the rig extra is not installed (pip i
 from server.catalog.builtin import task_by_id  # noqa: E402
 from tests.conftest import auth  # noqa: E402
 from tests.test_pack_consistency import ANGLE_TOLERANCE_DEG, POSITION_TOLERANCE_M, angle_deg  # noqa: E402
+from tests.test_packs_api import upload  # noqa: E402
 from worker.backends import descriptor  # noqa: E402
 from worker.backends.rig import RigBackend  # noqa: E402
 from worker.rig import config as rig_config  # noqa: E402
@@ -213,12 +214,7 @@ def rig_admin(client, sessions):
     with transaction(sessions) as session:
         _, admin = create_key(session, "admin", [])
         _, agent = create_key(session, "agent", [CELL])
-    return auth(admin), auth(agent)
-
-
-def upload(client, headers, data: bytes, task: str = TASK):
-    return client.post(f"{API}/tasks/{task}/demonstrations", content=data,
-                       headers={**headers, "content-type": "application/x-hdf5"})
+    return admin, agent
 
 
 @pytest.fixture
@@ -240,16 +236,16 @@ def test_an_uploaded_recording_gives_the_k3_cell_a_pack_in_the_apis_terms(client
 
     admin, agent = rig_admin
     path, episode = recorded
-    response = upload(client, admin, path.read_bytes())
+    response = upload(client, admin, path.read_bytes(), TASK)
     assert response.status_code == 202, response.text
     assert jobs.claim_job(sessions, "libero-worker", 30, backends={"libero"}) is None  # cannot read the rig's files
     assert plain_worker.step_job()
-    job = client.get(f"{API}/jobs/{response.json()['id']}", headers=admin).json()
+    job = client.get(f"{API}/jobs/{response.json()['id']}", headers=auth(admin)).json()
     assert job["state"] == "done", job
     assert CELL in job["result"]["cells"] and "rig.cube-handover.stock.k0" not in job["result"]["cells"]
-    (listed,) = client.get(f"{API}/cells/{CELL}/packs", headers=agent).json()
+    (listed,) = client.get(f"{API}/cells/{CELL}/packs", headers=auth(agent)).json()
     files = f"{API}/cells/{CELL}/packs/{listed['sha256']}/files"
-    pack = json.loads(client.get(f"{files}/pack.json", headers=agent).content)
+    pack = json.loads(client.get(f"{files}/pack.json", headers=auth(agent)).content)
     assert pack["cameras"] == sorted(CAMERAS) and pack["arms"] == ["robot0", "robot1"]
     assert pack["control_period_s"] == 0.05 and pack["steps"] == len(episode)
     with h5py.File(path, "r") as f:
@@ -261,19 +257,19 @@ def test_an_uploaded_recording_gives_the_k3_cell_a_pack_in_the_apis_terms(client
             assert np.abs(np.subtract(state["eef_pos"], obs[f"robot{i}_eef_pos"][t])).max() < 1e-5
             assert angle_deg(state["eef_quat"], obs[f"robot{i}_eef_quat"][t]) < 0.01
             assert state["gripper_width"] == pytest.approx(2 * obs[f"robot{i}_gripper_qpos"][t][0], abs=1e-5)
-        image = client.get(f"{files}/{keyframe['views']['cam_high']}", headers=agent).content
+        image = client.get(f"{files}/{keyframe['views']['cam_high']}", headers=auth(agent)).content
         stored = cv2.imdecode(np.frombuffer(image, np.uint8), cv2.IMREAD_COLOR)[..., ::-1]
         captured = obs["cam_high_image"][t]  # upright, as capture() returned it
         assert np.abs(stored.astype(float) - captured).mean() < 1.0
         assert np.abs(stored[::-1].astype(float) - captured).mean() > 5.0  # not the picture upside down
     # The handover's jaw events, in order: robot0 closes on the cube, robot1 opens, closes, robot0 lets go.
-    events = json.loads(client.get(f"{files}/events.json", headers=agent).content)["events"]
+    events = json.loads(client.get(f"{files}/events.json", headers=auth(agent)).content)["events"]
     assert [(e["arm"], e["kind"]) for e in events] == [("robot0", "close"), ("robot1", "open"),
                                                        ("robot1", "close"), ("robot0", "open")]
     assert events[0]["width_before"] > 0.05 and events[0]["width_after"] < 0.005
     # act()'s rows: the next step's recorded tool pose (robot0's frame) and the jaw width commanded, in
     # order, a step farther than act() takes split into equal ones.
-    actions = np.load(io.BytesIO(client.get(f"{files}/actions.npy", headers=agent).content))
+    actions = np.load(io.BytesIO(client.get(f"{files}/actions.npy", headers=auth(agent)).content))
     assert actions.shape[1] == 14 and pack["actions"]["components"][6] == "robot0 jaw: the jaw width commanded, metres"
     assert actions.shape[0] > len(episode)  # the scripted leader moves faster than act() steps
     for i in range(2):
@@ -294,11 +290,11 @@ def test_a_cup_inversion_recording_gives_its_k3_cell_a_pack(client, rig_admin, c
     response = upload(client, admin, cup_recorded.read_bytes(), "rig.cup-inversion")
     assert response.status_code == 202, response.text
     assert plain_worker.step_job()
-    job = client.get(f"{API}/jobs/{response.json()['id']}", headers=admin).json()
+    job = client.get(f"{API}/jobs/{response.json()['id']}", headers=auth(admin)).json()
     assert job["state"] == "done" and "rig.cup-inversion.stock.k3" in job["result"]["cells"], job
-    (listed,) = client.get(f"{API}/cells/rig.cup-inversion.stock.k3/packs", headers=admin).json()
+    (listed,) = client.get(f"{API}/cells/rig.cup-inversion.stock.k3/packs", headers=auth(admin)).json()
     files = f"{API}/cells/rig.cup-inversion.stock.k3/packs/{listed['sha256']}/files"
-    events = json.loads(client.get(f"{files}/events.json", headers=admin).content)["events"]
+    events = json.loads(client.get(f"{files}/events.json", headers=auth(admin)).content)["events"]
     assert [(e["arm"], e["kind"]) for e in events] == [("robot1", "close"), ("robot1", "open")]  # robot0's jaw stays shut
 
 
@@ -316,8 +312,8 @@ def test_a_rig_recording_without_its_frames_or_of_another_task_is_refused(client
         response = upload(client, admin, data, task)
         assert response.status_code == 202, response.text
         assert plain_worker.step_job()
-        job = client.get(f"{API}/jobs/{response.json()['id']}", headers=admin).json()
+        job = client.get(f"{API}/jobs/{response.json()['id']}", headers=auth(admin)).json()
         assert job["state"] == "failed" and reason in job["error"] and job["attempt"] == 1, job
-    truncated = upload(client, admin, b"GIF89a" + path.read_bytes()[6:])
+    truncated = upload(client, admin, b"GIF89a" + path.read_bytes()[6:], TASK)
     assert truncated.status_code == 422 and "not an HDF5 file" in truncated.json()["detail"]
-    assert client.get(f"{API}/cells/{CELL}/packs", headers=admin).json() == []
+    assert client.get(f"{API}/cells/{CELL}/packs", headers=auth(admin)).json() == []
