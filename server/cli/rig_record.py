@@ -10,7 +10,6 @@ from server.catalog.builtin import backend_of, task_by_id
 from worker.rig import config as rig_config
 from worker.rig import record as recording
 from worker.rig.leaders import DriverLeaders, scripted
-from worker.rig.record import APPROACH_S, RecordingFailed, record
 
 
 def main(argv=None) -> None:
@@ -25,7 +24,7 @@ def main(argv=None) -> None:
     leader.add_argument("--scripted", action="store_true", help="a scripted leader (the simulated rig)")
     parser.add_argument("--seconds", type=float, default=30.0, help="each demonstration's length (leader arms)")
     parser.add_argument("--segment-s", type=float, default=0.5, help="seconds per waypoint (scripted leader)")
-    parser.add_argument("--approach-s", type=float, default=APPROACH_S)
+    parser.add_argument("--approach-s", type=float, default=recording.APPROACH_S)
     args = parser.parse_args(argv)
     try:
         task = task_by_id(args.task)
@@ -40,14 +39,12 @@ def main(argv=None) -> None:
             leaders = [DriverLeaders(ips, args.seconds) for _ in range(args.n)]
             between = lambda n: input(f"demonstration {n + 1} of {args.n}: arrange the scene, take the leaders, "  # noqa: E731
                                       "press Enter to start ")
-        episodes = record(config, task.env_name, task.intent, leaders, Path(args.out), approach_s=args.approach_s,
-                          between=between)
-    except (ValueError, RecordingFailed) as exc:
+        episodes = recording.record(config, task.env_name, task.intent, leaders, Path(args.out),
+                                    approach_s=args.approach_s, between=between)
+    except (ValueError, recording.RecordingFailed) as exc:
         raise SystemExit(f"error: {exc}") from None
     print(f"wrote {len(episodes)} demonstrations of {args.task} to {args.out}: "
           + ", ".join(f"{len(e)} steps" for e in episodes) + f"; upload: encore demos add {args.out} --task {args.task}")
-
-
 
 
 if __name__ == "__main__":

@@ -11,7 +11,8 @@ declares (robomimic's env_args, robosuite's env_info, LIBERO's env_args: `contro
   update robosuite uses unless told otherwise); the tool pose is the pack's own (API terms).
 Anything else (another controller, variable impedance, cumulative "desired" goals) is left out, with the
 reason. The rig's teleoperated recordings command joints and jaw widths: their rows are the recorded tool
-pose one step later and the jaw width (reached_poses). The gripper component is passed on: robosuite's gripper takes -1 open .. +1 close as act() does.
+pose one step later and the jaw width (reached_poses). The gripper component is passed on: robosuite's
+gripper takes -1 open .. +1 close as act() does.
 """
 
 from __future__ import annotations
