@@ -141,6 +141,21 @@ def test_malformed_messages_are_classified_never_raised(runner, message):
     assert_storable_and_next_runs(runner, result)
 
 
+def test_an_exit_sent_behind_a_call_whose_reply_cannot_be_delivered_still_counts(runner):
+    # The race in the test above, made certain: the program's end of the reply pipe is closed before
+    # the worker answers the call, and its exit message already waits behind the call.
+    result = runner.run(episode_spec(program("""
+        OS.close(api._channel._down)
+        raw(api, MSGPACK.packb({'op': 'call', 'name': 'eef', 'args': []}))
+        raw(api, MSGPACK.packb({'op': 'exit', 'status': 'raised', 'error': 'hung up'}))
+        import time
+        time.sleep(5)
+    """)))
+    assert (result.exit_reason, result.error) == ("raised", "hung up")
+    assert result.wall_time < 4
+    assert_storable_and_next_runs(runner, result)
+
+
 def test_refused_calls_draw_on_a_budget_and_are_stored_truncated(runner):
     result = runner.run(episode_spec(program("""
         junk = [[['x' * 200] * 16] * 16] * 8  # 400 kB a request, within the frame limit

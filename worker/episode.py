@@ -29,6 +29,7 @@ from worker.worlds import Worlds, world_key
 log = logging.getLogger("encore.episode")
 DEFAULT_WALL_SECONDS = 300.0
 HELLO_SECONDS = 10.0  # from fork to the child's first message
+LAST_WORDS_SECONDS = 1.0  # for the exit message of a program that hung up on a reply
 MAX_ERROR_CHARS = 20_000
 MAX_VERDICTS = 256
 
@@ -305,8 +306,22 @@ def _answer(program: ProgramProcess, session: ApiSession, message: dict, deadlin
     try:
         protocol.send(program.down_fd, reply, deadline=deadline, frames=program.frames)
     except protocol.ProtocolError as exc:
-        return _channel_failure(exc)
+        return _last_words(program, session, deadline) if exc.kind == "closed" else _channel_failure(exc)
     return None
+
+
+def _last_words(program: ProgramProcess, session: ApiSession, deadline: float) -> tuple[str, str | None]:
+    """The program hung up before its reply was sent. A program may send a request and then its exit
+    without reading the reply (a refused call's error read as the next call's reply, then a traceback):
+    its exit message, if it is the next thing it sent, still decides the outcome."""
+    try:
+        message = protocol.recv(program.up_fd, max_bytes=protocol.MAX_REQUEST_BYTES, arrays=False,
+                                deadline=min(deadline, time.monotonic() + LAST_WORDS_SECONDS))
+    except protocol.ProtocolError:
+        return "crashed", None
+    if message.get("op") != "exit":
+        return "crashed", None
+    return _answer(program, session, message, deadline)
 
 
 def _watchdog(program: ProgramProcess, deadline: float):
