@@ -14,7 +14,7 @@ import select
 import signal
 import time
 from collections import OrderedDict
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -67,7 +67,8 @@ class EpisodeResult:
     timing: dict = field(default_factory=dict)  # seconds: setup, physics, rendering, program, video, harness
 
     def as_dict(self) -> dict:
-        return asdict(self)
+        # Shallow: the result is serialized as it is (dataclasses.asdict would deep-copy the whole trace).
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 class EpisodeRunner:

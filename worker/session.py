@@ -9,6 +9,7 @@ JSON-safe summary of each request (the stored trace has a byte cap; what is cut 
 from __future__ import annotations
 
 import json
+import math
 import time
 from collections import Counter
 
@@ -141,19 +142,23 @@ class ApiSession:
 def summarize(value, depth: int = 0):
     """A short, JSON-safe account of any value for the trace: small arrays in full, big ones by shape,
     long strings and lists cut, nesting bounded, unknown types by name. It cannot raise."""
+    if isinstance(value, float):  # first: a trace is mostly numbers (np.float64 is a float too)
+        number = float(value)
+        return round(number, 5) if math.isfinite(number) else str(number)
+    if isinstance(value, bool) or value is None:
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value) if abs(int(value)) < 1 << 53 else str(int(value))
+    if isinstance(value, np.floating):
+        return summarize(float(value))
     if isinstance(value, np.ndarray):
         if value.dtype == bool:
             return {"mask": list(value.shape), "pixels": int(value.sum())}
         if value.size <= TRACE_ARRAY_ITEMS and value.dtype.kind in "biuf":
+            if value.ndim == 1 and value.dtype.kind == "f" and depth < TRACE_DEPTH:  # a point: what the
+                return [round(x, 5) if x - x == 0 else str(x) for x in value.tolist()]  # list's path gives
             return summarize(value.tolist(), depth)
         return {"array": list(value.shape), "dtype": str(value.dtype)}
-    if isinstance(value, bool) or value is None:
-        return value
-    if isinstance(value, (float, np.floating)):
-        number = float(value)
-        return round(number, 5) if np.isfinite(number) else str(number)
-    if isinstance(value, (int, np.integer)):
-        return int(value) if abs(int(value)) < 1 << 53 else str(int(value))
     if isinstance(value, str):
         return value[:TRACE_STRING_CHARS]
     if isinstance(value, bytes):
