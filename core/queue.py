@@ -12,7 +12,7 @@ from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import timedelta
 
-from sqlalchemy import func, select, update
+from sqlalchemy import bindparam, func, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from core.models.catalog import Cell, Suite, Task
@@ -62,59 +62,51 @@ def fair_share() -> tuple:
     return (Cell.last_served_at.asc().nulls_first(),)
 
 
+def _claim_statement(for_backends: bool):
+    runnable = select(Episode.id).join(Run, Episode.run_id == Run.id).join(Cell, Run.cell_id == Cell.id)
+    if for_backends:
+        runnable = runnable.join(Task, Cell.task_id == Task.id).join(Suite, Task.suite_id == Suite.id) \
+            .where(Suite.backend.in_(bindparam("backends", expanding=True)))
+    next_queued = (
+        runnable
+        .where(Episode.state == EpisodeState.QUEUED, packs_ready())
+        .order_by(*fair_share(), Episode.id)
+        .limit(1)
+        .with_for_update(of=Episode, skip_locked=True)
+        .scalar_subquery()
+    )
+    return (
+        _update(Episode)
+        .where(Episode.id == next_queued, Episode.state == EpisodeState.QUEUED)
+        .values(state=EpisodeState.LEASED, attempt=Episode.attempt + 1, lease_owner=bindparam("owner"),
+                lease_expires_at=bindparam("expires"))
+        .returning(Episode.id, Episode.attempt)
+    )
+
+
 def claim(factory: sessionmaker[Session], owner: str, lease_seconds: float,
           backends: Collection[str] | None = None) -> Job | None:
     """Lease the next episode; with `backends`, only one whose task runs on a backend this worker has
     (a worker environment declares what it can run: LIBERO's, say, beside robosuite 1.5's). A cell whose
     packs are still being built (core/packs.py packs_ready) waits: its episodes stay queued until then."""
     now = utcnow()
+    lease = {"owner": owner, "expires": now + timedelta(seconds=lease_seconds)}
     with transaction(factory) as session:
-        runnable = select(Episode.id).join(Run, Episode.run_id == Run.id).join(Cell, Run.cell_id == Cell.id)
-        if backends is not None:
-            runnable = runnable.join(Task, Cell.task_id == Task.id).join(Suite, Task.suite_id == Suite.id) \
-                .where(Suite.backend.in_(list(backends)))
-        next_queued = (
-            runnable
-            .where(Episode.state == EpisodeState.QUEUED, packs_ready())
-            .order_by(*fair_share(), Episode.id)
-            .limit(1)
-            .with_for_update(of=Episode, skip_locked=True)
-            .scalar_subquery()
-        )
-        row = session.execute(
-            _update(Episode)
-            .where(Episode.id == next_queued, Episode.state == EpisodeState.QUEUED)
-            .values(
-                state=EpisodeState.LEASED,
-                attempt=Episode.attempt + 1,
-                lease_owner=owner,
-                lease_expires_at=now + timedelta(seconds=lease_seconds),
-            )
-            .returning(Episode.id, Episode.attempt)
-        ).first()
+        if backends is None:
+            row = session.execute(_CLAIM, lease).first()
+        else:
+            row = session.execute(_CLAIM_FOR_BACKENDS, lease | {"backends": list(backends)}).first()
         if row is None:
             return None
         job = _job(session, row.id, row.attempt, owner)
         served_at = now - SEALED_HEAD_START if job.kind == "sealed" else now
-        session.execute(_update(Cell).where(Cell.id == job.cell_id).values(last_served_at=served_at))
-        session.execute(_update(Worker).where(Worker.id == owner).values(episode_id=row.id, heartbeat_at=now))
+        session.execute(_CELL_SERVED, {"cell_id": job.cell_id, "served_at": served_at})
+        session.execute(_WORKER_ON, {"owner": owner, "worker_episode": row.id, "now": now})
         return job
 
 
 def _job(session: Session, episode_id: int, attempt: int, owner: str) -> Job:
-    # One query, of columns only (no rows for the session to track): the episode's seed and what its run,
-    # version, cell and task say.
-    row = session.execute(
-        select(Episode.seed, Run.id.label("run_id"), Run.kind, ProgramVersion.source, ProgramVersion.sha256,
-               Cell.id.label("cell_id"), Cell.env_name.label("cell_env_name"), Cell.scene, Cell.budgets,
-               Task.env_name, Task.horizon, Task.cameras, Task.objects, Suite.backend)
-        .join(Run, Episode.run_id == Run.id)
-        .join(ProgramVersion, Run.version_id == ProgramVersion.id)
-        .join(Cell, Run.cell_id == Cell.id)
-        .join(Task, Cell.task_id == Task.id)
-        .join(Suite, Task.suite_id == Suite.id)
-        .where(Episode.id == episode_id)
-    ).one()
+    row = session.execute(_JOB, {"episode_id": episode_id}).one()
     return Job(
         episode_id=episode_id, attempt=attempt, owner=owner, run_id=row.run_id, cell_id=row.cell_id, kind=row.kind,
         seed=row.seed, backend=row.backend, env_name=row.cell_env_name or row.env_name, horizon=row.horizon,
@@ -129,30 +121,25 @@ def _update(model):
     return update(model).execution_options(synchronize_session=False)
 
 
-def _held(job: Job):
-    return (Episode.id == job.episode_id, Episode.attempt == job.attempt, Episode.state == EpisodeState.LEASED)
+def _attempt(job: Job) -> dict:
+    return {"held_id": job.episode_id, "held_attempt": job.attempt}
 
 
 def renew(factory: sessionmaker[Session], job: Job, lease_seconds: float) -> bool:
     """Extend the lease; False means it was lost (expired and taken over)."""
     now = utcnow()
     with transaction(factory) as session:
-        result = session.execute(
-            _update(Episode).where(*_held(job)).values(lease_expires_at=now + timedelta(seconds=lease_seconds))
-        )
-        session.execute(_update(Worker).where(Worker.id == job.owner).values(heartbeat_at=now))
+        result = session.execute(_RENEW, _attempt(job) | {"expires": now + timedelta(seconds=lease_seconds)})
+        session.execute(_HEARTBEAT, {"owner": job.owner, "now": now})
         return result.rowcount == 1
 
 
 def record_result(factory: sessionmaker[Session], job: Job, result: dict) -> bool:
     """Write the episode's result once; False if this attempt no longer holds the lease."""
-    values = {name: result[name] for name in RESULT_FIELDS} | {name: result.get(name) for name in OPTIONAL_RESULT_FIELDS}
+    values = {f"result_{name}": result[name] for name in RESULT_FIELDS} \
+        | {f"result_{name}": result.get(name) for name in OPTIONAL_RESULT_FIELDS}
     with transaction(factory) as session:
-        written = session.execute(
-            _update(Episode)
-            .where(*_held(job))
-            .values(**values, state=EpisodeState.DONE, lease_owner=None, lease_expires_at=None, finished_at=utcnow())
-        ).rowcount == 1
+        written = session.execute(_RECORD, _attempt(job) | values | {"now": utcnow()}).rowcount == 1
         if written:
             _finish_run_if_complete(session, job.run_id)
         _worker_idle(session, job.owner)
@@ -182,7 +169,8 @@ def release(factory: sessionmaker[Session], job: Job) -> None:
     """Give an episode back untouched (the worker is shutting down)."""
     with transaction(factory) as session:
         session.execute(
-            _update(Episode).where(*_held(job)).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None)
+            _update(Episode).where(*_HELD).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None),
+            _attempt(job),
         )
         _worker_idle(session, job.owner)
 
@@ -223,14 +211,9 @@ def _fail_attempt(session: Session, episode_id: int, attempt: int, error: str, m
 
 def _finish_run_if_complete(session: Session, run_id: int) -> None:
     # Lock the run row so that two workers finishing its last two episodes cannot both miss the end.
-    session.execute(select(Run.id).where(Run.id == run_id).with_for_update())
-    unfinished = session.scalar(
-        select(func.count()).select_from(Episode).where(
-            Episode.run_id == run_id, Episode.state.not_in(EpisodeState.FINISHED)
-        )
-    )
-    if unfinished == 0:
-        session.execute(_update(Run).where(Run.id == run_id, Run.finished_at.is_(None)).values(finished_at=utcnow()))
+    session.execute(_LOCK_RUN, {"run_id": run_id})
+    if session.scalar(_UNFINISHED, {"run_id": run_id}) == 0:
+        session.execute(_RUN_FINISHED, {"run_id": run_id, "now": utcnow()})
 
 
 def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: dict) -> None:
@@ -243,8 +226,39 @@ def register_worker(factory: sessionmaker[Session], owner: str, pid: int, info: 
 
 def heartbeat(factory: sessionmaker[Session], owner: str) -> None:
     with transaction(factory) as session:
-        session.execute(_update(Worker).where(Worker.id == owner).values(heartbeat_at=utcnow()))
+        session.execute(_HEARTBEAT, {"owner": owner, "now": utcnow()})
 
 
 def _worker_idle(session: Session, owner: str) -> None:
-    session.execute(_update(Worker).where(Worker.id == owner).values(episode_id=None, heartbeat_at=utcnow()))
+    session.execute(_WORKER_ON, {"owner": owner, "worker_episode": None, "now": utcnow()})
+
+
+# The statements of a worker's every episode, built once: building one (and its cache key) took longer
+# than running it on SQLite. Values come as bound parameters.
+_CLAIM, _CLAIM_FOR_BACKENDS = _claim_statement(False), _claim_statement(True)
+_JOB = (  # the episode's seed and what its run, version, cell and task say, as columns (no rows to track)
+    select(Episode.seed, Run.id.label("run_id"), Run.kind, ProgramVersion.source, ProgramVersion.sha256,
+           Cell.id.label("cell_id"), Cell.env_name.label("cell_env_name"), Cell.scene, Cell.budgets,
+           Task.env_name, Task.horizon, Task.cameras, Task.objects, Suite.backend)
+    .join(Run, Episode.run_id == Run.id)
+    .join(ProgramVersion, Run.version_id == ProgramVersion.id)
+    .join(Cell, Run.cell_id == Cell.id)
+    .join(Task, Cell.task_id == Task.id)
+    .join(Suite, Task.suite_id == Suite.id)
+    .where(Episode.id == bindparam("episode_id"))
+)
+_HELD = (Episode.id == bindparam("held_id"), Episode.attempt == bindparam("held_attempt"),
+         Episode.state == EpisodeState.LEASED)
+_RENEW = _update(Episode).where(*_HELD).values(lease_expires_at=bindparam("expires"))
+_RECORD = _update(Episode).where(*_HELD).values(
+    **{name: bindparam(f"result_{name}") for name in (*RESULT_FIELDS, *OPTIONAL_RESULT_FIELDS)},
+    state=EpisodeState.DONE, lease_owner=None, lease_expires_at=None, finished_at=bindparam("now"))
+_CELL_SERVED = _update(Cell).where(Cell.id == bindparam("cell_id")).values(last_served_at=bindparam("served_at"))
+_WORKER_ON = _update(Worker).where(Worker.id == bindparam("owner")).values(
+    episode_id=bindparam("worker_episode"), heartbeat_at=bindparam("now"))
+_HEARTBEAT = _update(Worker).where(Worker.id == bindparam("owner")).values(heartbeat_at=bindparam("now"))
+_LOCK_RUN = select(Run.id).where(Run.id == bindparam("run_id")).with_for_update()
+_UNFINISHED = select(func.count()).select_from(Episode).where(
+    Episode.run_id == bindparam("run_id"), Episode.state.not_in(EpisodeState.FINISHED))
+_RUN_FINISHED = _update(Run).where(Run.id == bindparam("run_id"), Run.finished_at.is_(None)) \
+    .values(finished_at=bindparam("now"))
