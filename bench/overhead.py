@@ -8,12 +8,15 @@ program on the same seeds run side by side
       worker's world, zygote fork, jail, channel, session with budgets and trace, result recorded), with
       the episode video off and on;
 
-asserting that each seed's trajectory (steps, success, final simulator state) is the same in all three.
-Printed per backend: the median episode wall time of each, the ratios, and where the time goes.
+asserting that each seed's trajectory (steps, success, final simulator state) is the same in every run.
+Each seed runs --repeats times in each mode (the order rotating), and its fastest run in each mode is
+kept: the work is the same every time, so what varies is the machine's noise (on these VMs a simulator
+step took up to a quarter longer in one run than in the next). Printed per backend: the median over
+the seeds of those episode wall times, in each mode, the ratios, and where the time goes.
 Worlds are warm in both (built once per task, reset by seed, where the simulator allows it): one
 untimed warm-up episode (a capture) per mode first.
 
-    .venv/bin/python bench/overhead.py [--seeds 3]          # Meta-World, robosuite one and two arms
+    .venv/bin/python bench/overhead.py [--seeds 3] [--repeats 3]   # Meta-World, robosuite one and two arms
     .venv-libero/bin/python bench/overhead.py               # LIBERO
 
 Targets (issue 18): stack / direct <= 1.05 with the video off; the video <= 10% of an episode when on.
@@ -87,7 +90,7 @@ CASES = [  # (label, cell, program)
     ("libero", "lp.object.0.stock.k0", EXAMPLES / "libero" / "libero_object_alphabet_soup.py"),
 ]
 MODES = ("direct", "stack, video off", "stack, video on")
-PARTS = ("setup", "physics", "rendering", "serving", "program", "video", "harness", "queue", "after",
+PARTS = ("setup", "physics", "rendering", "serving", "program", "video", "harness", "queue", "next fork", "after",
          "video proc")
 
 
@@ -172,9 +175,9 @@ class Stack:
         queue.register_worker(self.loop.factory, self.loop.owner, os.getpid(), {})
         self.media = BlobStore(data_dir / "data")
         self.finals: list[np.ndarray] = []
-        self.video_after = 0.0
+        self.video_after = self.next_fork = 0.0
         worlds, runner = self.loop.runner.worlds, self.loop.runner
-        give_back, hand_over = worlds.give_back, self.loop.hand_over_video
+        give_back, hand_over, prepare = worlds.give_back, self.loop.hand_over_video, runner.prepare
 
         def keep_final(world, key, reusable=True):  # the world's state as its episode left it
             self.finals.append(final_state(world))
@@ -185,7 +188,12 @@ class Stack:
             hand_over(job)
             self.video_after = time.perf_counter() - started
 
-        worlds.give_back, self.loop.hand_over_video = keep_final, timed_hand_over
+        def timed_prepare():
+            started = time.perf_counter()
+            prepare()
+            self.next_fork = time.perf_counter() - started
+
+        worlds.give_back, self.loop.hand_over_video, runner.prepare = keep_final, timed_hand_over, timed_prepare
         self.versions: dict[tuple[str, str], int] = {}
         runner.zygote.ensure_running()
 
@@ -203,7 +211,7 @@ class Stack:
     def episode(self, job: queue.Job, claimed: float, video: bool) -> Measured:
         self.loop.runner.media = self.media if video else None
         self.finals.clear()
-        self.video_after = 0.0
+        self.video_after = self.next_fork = 0.0
         started = time.perf_counter()
         self.loop.execute(job)
         wall = claimed + time.perf_counter() - started
@@ -217,7 +225,8 @@ class Stack:
                 raise RuntimeError(f"episode {job.episode_id} has no video")
         parts = {k: timing.get(k, 0.0) for k in ("setup", "physics", "rendering", "program", "video", "harness")}
         parts["after"] = self.video_after  # after the result: the recording handed over, the world let go of
-        parts["queue"] = wall - episode_wall - self.video_after  # claim, record the result
+        parts["next fork"] = self.next_fork  # the next episode's jailed child, forked after the result
+        parts["queue"] = wall - episode_wall - self.video_after - self.next_fork  # claim, record the result
         if video:
             parts["video proc"] = sum(seconds for _, _, seconds in drawn)  # CPU seconds, in the video process
         return Measured(wall, parts, outcome, self.finals[-1])
@@ -226,27 +235,30 @@ class Stack:
         self.loop.close()
 
 
-def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int]) -> dict:
+def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int], repeats: int) -> dict:
+    """Each seed `repeats` times in each mode, the modes' order rotating (each goes first in turn); per
+    seed and mode, the fastest run is kept: the same work each time, so the rest is the machine's noise."""
     measured = {mode: [] for mode in MODES}
     camera = builtin.task_by_id(cell.rsplit(".", 2)[0]).cameras[0]
     for seed in [WARM_UP_SEED, *seeds]:
-        runs = {}
         program = WARM_UP.replace("CAMERA", repr(camera)) if seed == WARM_UP_SEED else source
-        stack.queue_episode(cell, program, seed)
-        job, claimed = stack.claim()
-        runs["direct"] = direct_episode(direct_worlds, spec_for(job))
-        runs["stack, video off"] = stack.episode(job, claimed, video=False)
-        stack.queue_episode(cell, program, seed)
-        job, claimed = stack.claim()
-        runs["stack, video on"] = stack.episode(job, claimed, video=True)
-        reference = runs["direct"]
-        for mode, run in runs.items():
+        runs = {mode: [] for mode in MODES}
+        for repeat in range(1 if seed == WARM_UP_SEED else repeats):
+            for mode in MODES[repeat % len(MODES):] + MODES[:repeat % len(MODES)]:
+                stack.queue_episode(cell, program, seed)
+                job, claimed = stack.claim()
+                if mode == "direct":  # the claimed job only gives the episode's spec; it is never run
+                    runs[mode].append(direct_episode(direct_worlds, spec_for(job)))
+                else:
+                    runs[mode].append(stack.episode(job, claimed, video=mode == "stack, video on"))
+        reference = runs["direct"][0]
+        for mode, run in ((mode, run) for mode in MODES for run in runs[mode]):
             if run.outcome[:2] != reference.outcome[:2] or not np.array_equal(run.final, reference.final):
                 raise AssertionError(f"{cell} seed {seed}: {mode} took another trajectory "
                                      f"({run.outcome} vs direct {reference.outcome})")
         if seed != WARM_UP_SEED:
-            for mode, run in runs.items():
-                measured[mode].append(run)
+            for mode in MODES:
+                measured[mode].append(min(runs[mode], key=lambda run: run.wall))
     return measured
 
 
@@ -281,10 +293,11 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
           f"equal) taken from the direct run: {(harness_only + simulator) / base:.3f}")
     direct, stacked = (_medians(measured[mode]) for mode in ("direct", "stack, video off"))
     print("  where the difference (video off) goes: "
-          f"setup {stacked['setup'] - direct['setup']:+.3f} s (zygote fork, handshake), "
+          f"setup {stacked['setup'] - direct['setup']:+.3f} s (the waiting child's handshake), "
           f"program+channel {stacked['program'] - direct['program']:+.3f} s, "
           f"serving+harness {stacked['harness'] - direct['serving']:+.3f} s (validation, budgets, trace), "
-          f"queue {stacked['queue']:+.3f} s (claim, result), after {stacked['after'] - direct['after']:+.3f} s, "
+          f"queue {stacked['queue']:+.3f} s (claim, result), the next child's fork {stacked['next fork']:+.3f} s, "
+          f"after {stacked['after'] - direct['after']:+.3f} s, "
           f"physics {stacked['physics'] - direct['physics']:+.3f} s, rendering {stacked['rendering'] - direct['rendering']:+.3f} s")
 
 
@@ -295,6 +308,8 @@ def _medians(runs: list[Measured]) -> dict:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3, help="development seeds from 51 (default 3)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="runs of each seed in each mode, the fastest kept (default 3)")
     parser.add_argument("--only", help="one backend label (e.g. metaworld)")
     args = parser.parse_args()
     os.sched_setaffinity(0, {0})  # as a worker pins itself, its zygote and its programs to one CPU
@@ -308,7 +323,7 @@ def main() -> None:
             for label, cell, program in cases:
                 source = program.read_text() if isinstance(program, Path) else program
                 started = time.monotonic()
-                measured = bench_case(stack, direct_worlds, cell, source, seeds)
+                measured = bench_case(stack, direct_worlds, cell, source, seeds, args.repeats)
                 report(label, cell, seeds, measured)
                 print(f"  ({time.monotonic() - started:.0f} s for this backend)")
         finally:
