@@ -49,6 +49,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from worker.backends.base import Backend
+from worker.backends.base_frame import BaseFrame
 from worker.backends.cameras import CameraRig
 from worker.backends.descriptor import Descriptor
 from worker.backends.motion import PROGRESS_RULE, Progress, angle_between, clip_norm, step_toward, target_point, turn_toward
@@ -277,7 +278,7 @@ def dev_snapshot(live: LiveEnv, seed: int) -> dict:
 
 
 # --- the backend ---------------------------------------------------------------------------------
-class LiberoBackend(Backend):
+class LiberoBackend(BaseFrame, Backend):
     descriptor = DESCRIPTOR
     control_period = DESCRIPTOR.control_period
     base_body = BASE_BODY
@@ -336,21 +337,9 @@ class LiberoBackend(Backend):
         self.gripper_model.current_action = np.array([level, -level])
 
     # --- frames --------------------------------------------------------------------------------
-    def _base(self) -> tuple[np.ndarray, np.ndarray]:
-        body = self.data.body(BASE_BODY)
-        return body.xpos.copy(), body.xmat.reshape(3, 3).copy()
-
     def _world_pose(self) -> tuple[np.ndarray, np.ndarray]:
         site = self.data.site(self.site)
         return site.xpos.copy(), site.xmat.reshape(3, 3).copy()
-
-    def _to_world(self, pos, R=None):
-        t, Rb = self._base()
-        return t + Rb @ np.asarray(pos, dtype=float), None if R is None else Rb @ R
-
-    def _to_base(self, pos, R=None):
-        t, Rb = self._base()
-        return Rb.T @ (np.asarray(pos, dtype=float) - t), None if R is None else Rb.T @ R
 
     # --- sensing -------------------------------------------------------------------------------
     def capture(self, cam: str) -> dict:

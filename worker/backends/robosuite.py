@@ -34,6 +34,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from worker.backends.base import Backend
+from worker.backends.base_frame import BaseFrame
 from worker.backends.cameras import CameraRig
 from worker.backends.descriptor import Descriptor
 from worker.backends.motion import PROGRESS_RULE, Progress, angle_between, clip_norm, step_toward, target_point, turn_toward
@@ -168,7 +169,7 @@ def _samplers(sampler):
         yield from _samplers(child)
 
 
-class RobosuiteBackend(Backend):
+class RobosuiteBackend(BaseFrame, Backend):
     descriptor = DESCRIPTOR
     control_period = DESCRIPTOR.control_period
 
@@ -264,21 +265,9 @@ class RobosuiteBackend(Backend):
             sampler.x_range, sampler.y_range = (list(r) for r in ranges[which])
 
     # --- frames --------------------------------------------------------------------------------
-    def _base(self) -> tuple[np.ndarray, np.ndarray]:
-        body = self.data.body(self.base_body)
-        return body.xpos.copy(), body.xmat.reshape(3, 3).copy()
-
     def _world_pose(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         site = self.data.site(self._parts[i]["site"])
         return site.xpos.copy(), site.xmat.reshape(3, 3).copy()
-
-    def _to_world(self, pos, R=None):
-        t, Rb = self._base()
-        return t + Rb @ np.asarray(pos, dtype=float), None if R is None else Rb @ R
-
-    def _to_base(self, pos, R=None):
-        t, Rb = self._base()
-        return Rb.T @ (np.asarray(pos, dtype=float) - t), None if R is None else Rb.T @ R
 
     # --- sensing -------------------------------------------------------------------------------
     def capture(self, cam: str) -> dict:
