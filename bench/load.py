@@ -10,7 +10,7 @@ Prints request latency (p50/p99/max) per route family, as the agents saw it and 
 itself (its Server-Timing header: what the server, not the clients' own processes, took), errors by
 family and status or exception, episodes completed per agent (fairness: min/max), the longest time in
 which no request finished, and the sealed band's completion time (alone, before the agents start, and
-under their load). Targets (issue 18): status and result reads p99 <= 50 ms at N = 50 on SQLite and
+under their load), and the CPU the server and the agents took. Targets (issue 18): status and result reads p99 <= 50 ms at N = 50 on SQLite and
 PostgreSQL, no errors, every agent progressing. PostgreSQL runs in a schema of its own, dropped afterwards.
 """
 
@@ -22,6 +22,7 @@ import multiprocessing
 import os
 import random
 import re
+import resource
 import statistics
 import sys
 import tempfile
@@ -237,6 +238,10 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _cpu(usage: resource.struct_rusage) -> float:
+    return usage.ru_utime + usage.ru_stime
+
+
 def server_cpu_seconds(pid: int) -> float:
     """The server's CPU time: its own process's and its HTTP processes' (ENCORE_HTTP_PROCESSES), not its
     workers'."""
@@ -251,6 +256,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     alone = seal_band(admin, baseline_cell)
     progress(f"sealed band alone: {alone and round(alone, 1)} s; {agents} agents for {seconds:g} s")
     server_cpu, load = server_cpu_seconds(server.process.pid), os.getloadavg()[0]
+    reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.monotonic()
     deadline = started + seconds
     # The agents run in processes of AGENTS_PER_PROCESS threads each: one process's GIL shared by 50
@@ -270,9 +276,11 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
         server_cpu = server_cpu_seconds(server.process.pid) - server_cpu
         sealed_seconds = sealed.result()
     admin.close()
+    agents_cpu = _cpu(resource.getrusage(resource.RUSAGE_CHILDREN)) - _cpu(reaped)  # the agents' processes, reaped
     result = summary(recorder, episodes, alone, sealed_seconds, elapsed)
     result["server_cpu"] = {"seconds": round(server_cpu, 1), "share_of_a_core": round(server_cpu / elapsed, 2),
                             "ms_per_request": round(1000 * server_cpu / max(result["requests"], 1), 2)}
+    result["agents_cpu"] = {"seconds": round(agents_cpu, 1), "share_of_a_core": round(agents_cpu / elapsed, 2)}
     result["machine_load_average"] = {"start": round(load, 1), "end": round(os.getloadavg()[0], 1),
                                       "cpus": os.cpu_count()}
     return result
@@ -340,11 +348,12 @@ def main() -> None:
             result = measure(server, args.agents, args.seconds, args.backend)
         finally:
             server.stop()
-        errors_in_log = [line for line in (Path(directory) / "serve.log").read_text().splitlines()
-                         if "Traceback" in line or " ERROR " in line]
+        log = (Path(directory) / "serve.log").read_text().splitlines()
+        errors_in_log = [i for i, line in enumerate(log) if "Traceback" in line or " ERROR " in line]
+        first_errors = [log[i:i + 30] for i in errors_in_log[:3]]  # with what follows: the traceback
     result = {"agents": args.agents, "database": args.database, "workers": args.workers,
               "http_processes": args.http_processes or Settings().http_processes, **result,
-              "server_log_errors": len(errors_in_log)}
+              "server_log_errors": len(errors_in_log), "server_log_first_errors": first_errors}
     print(json.dumps(result, indent=1))
 
 

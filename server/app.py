@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import signal
 from contextlib import asynccontextmanager
@@ -79,7 +80,17 @@ def app_from_environment() -> FastAPI:
     ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != int(os.environ[SERVER_PID_ENV]):  # it died before the line above
         os.kill(os.getpid(), signal.SIGTERM)
-    return create_app(Settings.model_validate_json(os.environ[SETTINGS_ENV]))
+    return frozen(create_app(Settings.model_validate_json(os.environ[SETTINGS_ENV])))
+
+
+def frozen(app: FastAPI) -> FastAPI:
+    """`app`, with what the process holds by now (modules, the ORM's mappers, routes, schemas: some 300,000
+    objects that live as long as it does) moved out of the garbage collector's sight. A full collection
+    stops every request in the process while it runs: under bench/load.py's 50 agents it took 120-170 ms
+    a few times a minute, the requests' p99, and 12-15 ms with the startup heap frozen."""
+    gc.collect()
+    gc.freeze()
+    return app
 
 
 def _threads_for(settings: Settings):

@@ -12,7 +12,7 @@ import uvicorn
 from uvicorn.supervisors import Multiprocess
 
 from server.agents.runner import AgentRunner
-from server.app import SERVER_PID_ENV, SETTINGS_ENV, create_app
+from server.app import SERVER_PID_ENV, SETTINGS_ENV, create_app, frozen
 from server.auth.service import create_key, has_admin
 from server.catalog.service import sync_builtin
 from server.packs.service import builtin_progress, enqueue_builtin_recordings
@@ -80,7 +80,7 @@ def serve_http(settings: Settings) -> None:
     (each with its own interpreter and GIL, its own pool, and these settings)."""
     options = dict(host=settings.host, port=settings.port, log_level="info", timeout_graceful_shutdown=HTTP_GRACE_SECONDS)
     if settings.http_processes == 1:
-        uvicorn.run(create_app(settings), **options)
+        uvicorn.run(frozen(create_app(settings)), **options)
         return
     # ENCORE_HTTP_THREADS is the server's, shared out: its database connections stay as many as with one process.
     shared = settings.model_copy(update={"http_threads": -(-settings.http_threads // settings.http_processes)})
