@@ -100,8 +100,10 @@ def test_the_recording_is_in_the_robomimic_layout_with_every_camera(recorded):
         assert set(cameras) == set(CAMERAS) and np.asarray(cameras["cam_high"]["K"]).shape == (3, 3)
         actions, joints = demo["actions"][()], obs["robot1_joint_pos"][()]
         robot1_y = obs["robot1_eef_pos"][:, 1]
-    # The followers followed: a step's joint command is where the arm is a few steps later.
-    assert np.abs(joints[-1] - actions[-4, 7:13]).max() < 0.01
+    # The followers followed: a step's joint command is where the arm is a few steps later (three on a quiet
+    # machine; the simulated rig runs in real time, so a busy one can add a few).
+    lag = [np.abs(joints[-1] - actions[-steps_back, 7:13]).max() for steps_back in range(2, 9)]
+    assert min(lag) < 0.01, lag
     assert np.all(robot1_y < -0.3)  # robot1's tool, in robot0's frame: on robot1's side (its base at y = -0.6)
 
 
