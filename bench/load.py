@@ -10,8 +10,9 @@ Prints request latency (p50/p99/max) per route family, as the agents saw it and 
 itself (its Server-Timing header: what the server, not the clients' own processes, took), errors by
 family and status or exception, episodes completed per agent (fairness: min/max), the longest time in
 which no request finished, and the sealed band's completion time (alone, before the agents start, and
-under their load), and the CPU the server and the agents took. Targets (issue 18): status and result reads p99 <= 50 ms at N = 50 on SQLite and
-PostgreSQL, no errors, every agent progressing. PostgreSQL runs in a schema of its own, dropped afterwards.
+under their load), and the CPU the server and the agents took. Targets (issue 18): status and result
+reads p99 <= 50 ms at N = 50 on SQLite and PostgreSQL, no errors, every agent progressing. PostgreSQL
+runs in a schema of its own, dropped afterwards.
 """
 
 from __future__ import annotations

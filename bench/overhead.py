@@ -296,7 +296,8 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
           f"setup {stacked['setup'] - direct['setup']:+.3f} s (the waiting child's handshake), "
           f"program+channel {stacked['program'] - direct['program']:+.3f} s, "
           f"serving+harness {stacked['harness'] - direct['serving']:+.3f} s (validation, budgets, trace), "
-          f"queue {stacked['queue']:+.3f} s (claim, result), the next child's fork {stacked['next fork']:+.3f} s, "
+          f"queue {stacked['queue']:+.3f} s (claim, result), "
+          f"the next child's fork {stacked['next fork']:+.3f} s, "
           f"after {stacked['after'] - direct['after']:+.3f} s, "
           f"physics {stacked['physics'] - direct['physics']:+.3f} s, rendering {stacked['rendering'] - direct['rendering']:+.3f} s")
 
