@@ -9,12 +9,16 @@ program on the same seeds run side by side
       the episode video off and on;
 
 asserting that each seed's trajectory (steps, success, final simulator state) is the same in every run.
-Each seed runs --repeats times in each mode (the order rotating), and its fastest run in each mode is
-kept: the work is the same every time, so what varies is the machine's noise (on these VMs a simulator
-step took up to a quarter longer in one run than in the next). Printed per backend: the median over
-the seeds of those episode wall times, in each mode, the ratios, and where the time goes.
-Worlds are warm in both (built once per task, reset by seed, where the simulator allows it): one
-untimed warm-up episode (a capture) per mode first.
+Each mode runs the seeds back to back as one band, as a worker runs a band: what an episode leaves to
+the next (the next child's fork, its own child's teardown) is paid inside the band, and a stack band
+starts with an untimed lead episode (a capture) so that every timed episode follows another. Bands
+settle before the next starts. Each mode's band runs --repeats times (the modes' order rotating), and
+each seed's fastest run in each mode is kept: the work is the same every time, so what varies is the
+machine's noise (on these VMs a simulator step took up to a quarter longer in one run than in the
+next). Printed per backend: the median over the seeds of those episode wall times, in each mode, the
+ratios, and where the time goes. Worlds are warm in both (built once per task, reset by seed, where
+the simulator allows it). The bench pins itself, and so its zygote and children, to one CPU, as a
+worker does.
 
     .venv/bin/python bench/overhead.py [--seeds 3] [--repeats 3]   # Meta-World, robosuite one and two arms
     .venv-libero/bin/python bench/overhead.py               # LIBERO
@@ -63,6 +67,7 @@ from worker.worlds import Worlds, world_key  # noqa: E402
 ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
 EXAMPLES = ROOT / "examples"
 WARM_UP_SEED = 65
+SETTLE_SECONDS = 0.3  # after a band, for what it left running (the last child's teardown, the spare)
 WARM_UP = "def run(api):\n    api.capture(CAMERA)\n    api.eef()\n"  # builds the world, starts every process
 # Both arms: look, reach over the hammer's handle with robot0, close on it, lift; robot1 comes to meet it.
 TWO_ARMS = '''
@@ -194,29 +199,53 @@ class Stack:
             self.next_fork = time.perf_counter() - started
 
         worlds.give_back, self.loop.hand_over_video, runner.prepare = keep_final, timed_hand_over, timed_prepare
+        self.video_cpu: dict[int, float] = {}  # CPU seconds of each episode's video, in the video process
+        finished = self.loop.videos.finished
+
+        def noting_finished(*args, **kwargs):
+            done = finished(*args, **kwargs)
+            self.video_cpu.update((job.episode_id, seconds) for job, _, seconds in done)
+            return done
+
+        self.loop.videos.finished = noting_finished
         self.versions: dict[tuple[str, str], int] = {}
         runner.zygote.ensure_running()
 
-    def queue_episode(self, cell: str, source: str, seed: int) -> None:
-        with transaction(self.sessions) as session:
-            if (cell, source) not in self.versions:
-                self.versions[cell, source] = submit(session, ADMIN, cell, source)[0].id
-            create_dev_run(session, ADMIN, self.versions[cell, source], [seed])
-
-    def claim(self) -> tuple[queue.Job, float]:
-        started = time.perf_counter()
-        job = queue.claim(self.loop.factory, self.loop.owner, 120)
-        return job, time.perf_counter() - started
-
-    def episode(self, job: queue.Job, claimed: float, video: bool) -> Measured:
+    def band(self, cell: str, episodes: list[tuple[str, int]], video: bool) -> list[Measured]:
+        """The episodes run back to back, as a worker runs a band: what one episode leaves to the next (the
+        next child's fork, the last one's teardown) is paid inside the band. The first one leads, untimed;
+        each of the others is timed from its claim to its result recorded. Then the band settles."""
         self.loop.runner.media = self.media if video else None
-        self.finals.clear()
-        self.video_after = self.next_fork = 0.0
-        started = time.perf_counter()
-        self.loop.execute(job)
-        wall = claimed + time.perf_counter() - started
-        drawn = self.loop.videos.finished(wait=True, timeout=300) if video else []  # the video process, after
-        self.loop.attach_videos(drawn)
+        self.queue_episodes(cell, episodes)
+        timed = []
+        for index, (_, seed) in enumerate(episodes):
+            self.video_after = self.next_fork = 0.0
+            started = time.perf_counter()
+            job = queue.claim(self.loop.factory, self.loop.owner, 120)
+            if job is None or spec_for(job).seed != seed:
+                raise RuntimeError(f"claimed {job} instead of the episode on seed {seed}")
+            self.loop.execute(job)
+            wall = time.perf_counter() - started
+            if index:
+                timed.append((job, wall, self.video_after, self.next_fork, self.finals[-1]))
+        self.loop.attach_videos(self.loop.videos.finished(wait=True, timeout=300))  # the video process, after
+        time.sleep(SETTLE_SECONDS)  # what the band left running ends before the next band is timed
+        return [self._measured(*row, video) for row in timed]
+
+    def queue_episodes(self, cell: str, episodes: list[tuple[str, int]]) -> None:
+        with transaction(self.sessions) as session:
+            for source, seed in episodes:
+                if (cell, source) not in self.versions:
+                    self.versions[cell, source] = submit(session, ADMIN, cell, source)[0].id
+                create_dev_run(session, ADMIN, self.versions[cell, source], [seed])
+
+    def claim_specs(self, cell: str, episodes: list[tuple[str, int]]) -> list[EpisodeSpec]:
+        """Queue the episodes and claim them: their specs, for direct runs (the jobs are never run)."""
+        self.queue_episodes(cell, episodes)
+        return [spec_for(queue.claim(self.loop.factory, self.loop.owner, 120)) for _ in episodes]
+
+    def _measured(self, job: queue.Job, wall: float, video_after: float, next_fork: float, final: np.ndarray,
+                  video: bool) -> Measured:
         with self.sessions() as session:
             row = session.get(Episode, job.episode_id)
             timing, outcome = dict(row.timing), (row.steps, bool(row.success), row.exit_reason)
@@ -224,42 +253,44 @@ class Stack:
             if video and not row.video:
                 raise RuntimeError(f"episode {job.episode_id} has no video")
         parts = {k: timing.get(k, 0.0) for k in ("setup", "physics", "rendering", "program", "video", "harness")}
-        parts["after"] = self.video_after  # after the result: the recording handed over, the world let go of
-        parts["next fork"] = self.next_fork  # the next episode's jailed child, forked after the result
-        parts["queue"] = wall - episode_wall - self.video_after - self.next_fork  # claim, record the result
+        parts["after"] = video_after  # after the result: the recording handed over, the world let go of
+        parts["next fork"] = next_fork  # asking for the next episode's child, where the episode did not
+        parts["queue"] = wall - episode_wall - video_after - next_fork  # claim, record the result
         if video:
-            parts["video proc"] = sum(seconds for _, _, seconds in drawn)  # CPU seconds, in the video process
-        return Measured(wall, parts, outcome, self.finals[-1])
+            parts["video proc"] = self.video_cpu[job.episode_id]
+        return Measured(wall, parts, outcome, final)
 
     def close(self) -> None:
         self.loop.close()
 
 
 def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int], repeats: int) -> dict:
-    """Each seed `repeats` times in each mode, the modes' order rotating (each goes first in turn); per
-    seed and mode, the fastest run is kept: the same work each time, so the rest is the machine's noise."""
-    measured = {mode: [] for mode in MODES}
+    """Each mode runs the seeds as one band, `repeats` times, the modes' order rotating (each goes first
+    in turn); per seed and mode, the fastest run is kept: the same work each time, so the rest is the
+    machine's noise. A stack band starts with an untimed lead episode (a capture), so that every timed
+    episode follows another as in a worker's band."""
     camera = builtin.task_by_id(cell.rsplit(".", 2)[0]).cameras[0]
-    for seed in [WARM_UP_SEED, *seeds]:
-        program = WARM_UP.replace("CAMERA", repr(camera)) if seed == WARM_UP_SEED else source
-        runs = {mode: [] for mode in MODES}
-        for repeat in range(1 if seed == WARM_UP_SEED else repeats):
-            for mode in MODES[repeat % len(MODES):] + MODES[:repeat % len(MODES)]:
-                stack.queue_episode(cell, program, seed)
-                job, claimed = stack.claim()
-                if mode == "direct":  # the claimed job only gives the episode's spec; it is never run
-                    runs[mode].append(direct_episode(direct_worlds, spec_for(job)))
-                else:
-                    runs[mode].append(stack.episode(job, claimed, video=mode == "stack, video on"))
-        reference = runs["direct"][0]
-        for mode, run in ((mode, run) for mode in MODES for run in runs[mode]):
+    lead = (WARM_UP.replace("CAMERA", repr(camera)), WARM_UP_SEED)
+    band = [(source, seed) for seed in seeds]
+    for spec in stack.claim_specs(cell, [lead]):  # builds the direct world
+        direct_episode(direct_worlds, spec)
+    runs = {mode: {seed: [] for seed in seeds} for mode in MODES}
+    for repeat in range(repeats):
+        for mode in MODES[repeat % len(MODES):] + MODES[:repeat % len(MODES)]:
+            if mode == "direct":
+                measured = [direct_episode(direct_worlds, spec) for spec in stack.claim_specs(cell, band)]
+                time.sleep(SETTLE_SECONDS)
+            else:
+                measured = stack.band(cell, [lead, *band], video=mode == "stack, video on")
+            for seed, run in zip(seeds, measured):
+                runs[mode][seed].append(run)
+    for seed in seeds:
+        reference = runs["direct"][seed][0]
+        for mode, run in ((mode, run) for mode in MODES for run in runs[mode][seed]):
             if run.outcome[:2] != reference.outcome[:2] or not np.array_equal(run.final, reference.final):
                 raise AssertionError(f"{cell} seed {seed}: {mode} took another trajectory "
                                      f"({run.outcome} vs direct {reference.outcome})")
-        if seed != WARM_UP_SEED:
-            for mode in MODES:
-                measured[mode].append(min(runs[mode], key=lambda run: run.wall))
-    return measured
+    return {mode: [min(runs[mode][seed], key=lambda run: run.wall) for seed in seeds] for mode in MODES}
 
 
 def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
