@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
-from sqlalchemy import JSON, DateTime, MetaData, create_engine, event
+from sqlalchemy import JSON, DateTime, MetaData, create_engine, event, exc
 from sqlalchemy.dialects.postgresql import JSONB
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
@@ -55,17 +56,22 @@ def utcnow() -> datetime:
 
 def make_engine(url: str, pool_size: int | None = None, **options) -> Engine:
     """An engine; `pool_size` sizes its connection pool to the threads that use it (a server's), with
-    POOL_OVERFLOW more for work outside them. SQLite is set up for concurrent writers (_sqlite_pragmas)."""
+    POOL_OVERFLOW more for work outside them. SQLite is set up for concurrent writers (_sqlite_pragmas); a
+    server's connections are tested before use when they have been idle (_test_if_idle)."""
     if pool_size is not None and url != "sqlite://" and ":memory:" not in url:
         options = {"pool_size": pool_size, "max_overflow": POOL_OVERFLOW, **options}
     if url.startswith("sqlite"):
         engine = create_engine(url, connect_args={"timeout": BUSY_SECONDS, "check_same_thread": False}, **options)
         event.listen(engine, "connect", _sqlite_pragmas)
         return engine
-    return create_engine(url, pool_pre_ping=True, **options)
+    engine = create_engine(url, **options)
+    event.listen(engine, "checkin", _note_idle)
+    event.listen(engine, "checkout", _test_if_idle)
+    return engine
 
 
 POOL_OVERFLOW = 8
+TEST_IDLE_SECONDS = 10.0
 BUSY_SECONDS = 30  # how long a writer waits for SQLite's write lock; writers hold it for milliseconds
 
 
@@ -80,8 +86,53 @@ def _sqlite_pragmas(dbapi_connection, _record) -> None:
     cursor.close()
 
 
+def _note_idle(_dbapi_connection, record) -> None:
+    record.info["idle_since"] = time.monotonic()
+
+
+def _test_if_idle(dbapi_connection, record, _proxy) -> None:
+    """A connection that sat unused for TEST_IDLE_SECONDS (the server may have dropped it meanwhile) is
+    tested with a round trip before it is handed out, and replaced if dead (the pool retries on a
+    DisconnectionError). One in steady use is not: under load that test was one round trip in five of a
+    status read's."""
+    idle_since = record.info.get("idle_since")
+    if idle_since is None or time.monotonic() - idle_since < TEST_IDLE_SECONDS:
+        return
+    try:
+        cursor = dbapi_connection.cursor()
+        cursor.execute("SELECT 1")
+        cursor.close()
+        dbapi_connection.rollback()
+    except Exception as error:  # whatever the driver raises for a connection that is gone
+        raise exc.DisconnectionError(f"an idle connection was dead: {error}") from error
+
+
 def make_sessionmaker(engine: Engine) -> sessionmaker[Session]:
     return sessionmaker(engine, expire_on_commit=False)
+
+
+def readers_of(factory: sessionmaker[Session]) -> sessionmaker[Session]:
+    """Sessions on `factory`'s engine for work that only reads (a GET): its statements run outside a
+    transaction (no BEGIN and COMMIT round trips; each one reads the database as it then is), and a write
+    through one is refused."""
+    readers = sessionmaker(factory.kw["bind"].execution_options(isolation_level="AUTOCOMMIT"),
+                           expire_on_commit=False)
+    event.listen(readers, "before_flush", _refuse_flush)
+    event.listen(readers, "do_orm_execute", _refuse_writes)
+    return readers
+
+
+class ReadOnlySession(Exception):
+    """A write through a session for reads (readers_of)."""
+
+
+def _refuse_flush(_session, _flush_context, _instances) -> None:
+    raise ReadOnlySession("a session for reads was asked to write")
+
+
+def _refuse_writes(state) -> None:
+    if not state.is_select:
+        raise ReadOnlySession(f"a session for reads was asked to run {type(state.statement).__name__}")
 
 
 @contextmanager

@@ -20,7 +20,7 @@ from server.agents.endpoints import router as agents_router
 from server.auth.endpoints import router as keys_router
 from server.catalog.endpoints import router as catalog_router
 from core.config import Settings
-from core.database import POOL_OVERFLOW, make_engine, make_sessionmaker
+from core.database import POOL_OVERFLOW, make_engine, make_sessionmaker, readers_of
 from server import error_handlers
 from server import openapi
 from server.errors import DomainError
@@ -49,6 +49,7 @@ def create_app(settings: Settings, sessions: sessionmaker[Session] | None = None
     app.state.settings = settings
     app.state.sessions = sessions or make_sessionmaker(
         make_engine(settings.resolved_database_url(), pool_size=settings.http_threads))
+    app.state.readers = readers_of(app.state.sessions)  # for GET requests (server/routing.py)
     # Requests wait here, on the event loop, for a database session (server/dependencies.py): one
     # holding a session then always finds a thread and a connection to finish with.
     app.state.database_slots = anyio.CapacityLimiter(settings.http_threads)

@@ -40,10 +40,12 @@ async def get_session(request: Request) -> AsyncIterator[Session]:
         await _outside_the_limit(_finish, session)
 
 
-async def in_one_thread(request: Request, work: Callable[[Session], T]) -> T:
-    """`work(session)` and its commit in one worker thread, after a database slot (as get_session)."""
+async def in_one_thread(request: Request, work: Callable[[Session], T], reads: bool = False) -> T:
+    """`work(session)` and its commit in one worker thread, after a database slot (as get_session); with
+    `reads`, in a session for reads (core.database.readers_of)."""
+    sessions = request.app.state.readers if reads else request.app.state.sessions
     async with request.app.state.database_slots:
-        return await anyio.to_thread.run_sync(_committed, request.app.state.sessions, work)
+        return await anyio.to_thread.run_sync(_committed, sessions, work)
 
 
 def _committed(sessions, work: Callable[[Session], T]) -> T:

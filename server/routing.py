@@ -82,16 +82,17 @@ class SyncEndpoint:
 class OneThreadRoute(APIRoute):
     def __init__(self, path: str, endpoint: Callable, **kwargs):
         self.sync_endpoint = SyncEndpoint.of(endpoint)
-        super().__init__(path, self._in_one_thread() if self.sync_endpoint else endpoint, **kwargs)
+        reads = set(kwargs.get("methods") or {"GET"}) <= {"GET", "HEAD"}  # a read needs no transaction
+        super().__init__(path, self._in_one_thread(reads) if self.sync_endpoint else endpoint, **kwargs)
 
-    def _in_one_thread(self) -> Callable:
+    def _in_one_thread(self, reads: bool) -> Callable:
         inner = self.sync_endpoint
 
         async def endpoint(**values):
             request = values[inner.request] if inner.request else values.pop(REQUEST)
             values.pop(CREDENTIALS, None)
             return await in_one_thread(request, lambda session: inner.call(request, session, values,
-                                                                           self._materialize))
+                                                                           self._materialize), reads=reads)
 
         # Not functools.wraps: FastAPI follows __wrapped__ to decide whether an endpoint is async.
         for attribute in ("__name__", "__qualname__", "__doc__", "__module__"):
