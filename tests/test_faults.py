@@ -62,9 +62,10 @@ class Deployment(LiveServer):
     def progress(self, run_id: int) -> int:
         return sum(e.state in ("done", "failed") for e in self.episodes(run_id)[0])
 
-    def kill_a_worker_mid_episode(self, timeout: float = 60) -> tuple[int, int]:
-        """SIGKILL a worker while it holds an episode's lease; returns the (episode, attempt) it lost. A kill
-        that lands after the worker recorded its result (it raced the kill) does not count: another is tried."""
+    def kill_a_worker_mid_episode(self, spare: list[int] = (), timeout: float = 60) -> tuple[int, int]:
+        """SIGKILL a worker while it holds an episode's lease, not one of the `spare` episodes; returns the
+        (episode, attempt) it lost. A kill that lands after the worker recorded its result (it raced the
+        kill) does not count: another is tried."""
         engine, deadline = make_engine(self.database_url), time.monotonic() + timeout
         try:
             while time.monotonic() < deadline:
@@ -72,7 +73,7 @@ class Deployment(LiveServer):
                     held = session.execute(
                         select(Worker.pid, Episode.id, Episode.attempt)
                         .join(Episode, (Episode.id == Worker.episode_id) & (Episode.lease_owner == Worker.id))
-                        .where(Episode.state == "leased", Worker.pid.in_(self.workers()))
+                        .where(Episode.state == "leased", Worker.pid.in_(self.workers()), Episode.id.notin_(spare))
                     ).first()
                 if held is None:
                     time.sleep(0.05)
@@ -132,7 +133,8 @@ def test_workers_killed_mid_band(deployment):
     lost = []
     for kill in range(3):
         wait_until(lambda: deployment.progress(run_id) >= 6 * (kill + 1))
-        lost.append(deployment.kill_a_worker_mid_episode())
+        # Each time another episode: one that lost max_attempts (3) workers is failed, as it should be.
+        lost.append(deployment.kill_a_worker_mid_episode(spare=[episode for episode, _ in lost]))
     rows = deployment.wait_for_band(run_id)
     assert_exactly_one_result_per_seed(rows)
     by_id = {e.id: e for e in rows}
