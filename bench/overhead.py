@@ -36,7 +36,7 @@ import statistics
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -105,6 +105,7 @@ class Measured:
     parts: dict
     outcome: tuple  # (steps, success, exit reason)
     final: np.ndarray = field(repr=False)
+    cpu: dict = field(default_factory=dict)  # CPU seconds: "worker" (this process), "jail" (zygote, children)
 
 
 class _Ended(BaseException):
@@ -143,7 +144,7 @@ def perception(spec: EpisodeSpec, world) -> Perception:
 
 
 def direct_episode(worlds: Worlds, spec: EpisodeSpec) -> Measured:
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     world, _ = worlds.take(spec.backend, spec.env_name, spec.seed, horizon=spec.horizon, cameras=spec.cameras,
                            scene=spec.scene)
     session = ApiSession(world, spec.budgets, perception(spec, world))
@@ -163,7 +164,7 @@ def direct_episode(worlds: Worlds, spec: EpisodeSpec) -> Measured:
     letting_go = time.perf_counter()
     worlds.give_back(world, world_key(spec.backend, spec.env_name, spec.scene, spec.cameras))  # closed if not kept
     parts["after"] = time.perf_counter() - letting_go
-    return Measured(time.perf_counter() - started, parts, outcome, final)
+    return Measured(time.perf_counter() - started, parts, outcome, final, {"worker": time.process_time() - cpu})
 
 
 class Stack:
@@ -217,8 +218,10 @@ class Stack:
         each of the others is timed from its claim to its result recorded. Then the band settles."""
         self.loop.runner.media = self.media if video else None
         self.queue_episodes(cell, episodes)
-        timed = []
+        timed, cpu = [], None
         for index, (_, seed) in enumerate(episodes):
+            if index == 1:  # after the lead: the timed episodes' CPU, their children's included once reaped
+                cpu = (time.process_time(), self.jail_cpu())
             self.video_after = self.next_fork = 0.0
             started = time.perf_counter()
             job = queue.claim(self.loop.factory, self.loop.owner, 120)
@@ -228,9 +231,17 @@ class Stack:
             wall = time.perf_counter() - started
             if index:
                 timed.append((job, wall, self.video_after, self.next_fork, self.finals[-1]))
+        band_cpu = {"worker": (time.process_time() - cpu[0]) / len(timed),
+                    "jail": (self.jail_cpu() - cpu[1]) / len(timed)}  # an episode's share of the band's
         self.loop.attach_videos(self.loop.videos.finished(wait=True, timeout=300))  # the video process, after
         time.sleep(SETTLE_SECONDS)  # what the band left running ends before the next band is timed
-        return [self._measured(*row, video) for row in timed]
+        return [replace(self._measured(*row, video), cpu=band_cpu) for row in timed]
+
+    def jail_cpu(self) -> float:
+        """CPU seconds of the zygote and of its children that it has reaped (namespace keepers, programs)."""
+        with open(f"/proc/{self.loop.runner.zygote.process.pid}/stat") as stat:
+            fields = stat.read().rsplit(")", 1)[1].split()
+        return sum(int(f) for f in fields[11:15]) / os.sysconf("SC_CLK_TCK")  # utime stime cutime cstime
 
     def queue_episodes(self, cell: str, episodes: list[tuple[str, int]]) -> None:
         with transaction(self.sessions) as session:
@@ -322,6 +333,12 @@ def report(label: str, cell: str, seeds: list[int], measured: dict) -> None:
                                      for m in measured["stack, video off"])
     print(f"  the same, with the simulator's own time (physics, rendering: the same work, the trajectories being "
           f"equal) taken from the direct run: {(harness_only + simulator) / base:.3f}")
+    direct_cpu = statistics.median(m.cpu["worker"] for m in measured["direct"])
+    stack_off = measured["stack, video off"]
+    worker_cpu, jail_cpu = (statistics.median(m.cpu[k] for m in stack_off) for k in ("worker", "jail"))
+    print(f"  CPU an episode (video off): direct {direct_cpu:.3f} s; stack {worker_cpu + jail_cpu:.3f} s, "
+          f"{worker_cpu:.3f} in the worker and {jail_cpu:.3f} in the zygote and the jailed children "
+          f"(forks, jails, programs, exits), ratio {(worker_cpu + jail_cpu) / direct_cpu:.3f}")
     direct, stacked = (_medians(measured[mode]) for mode in ("direct", "stack, video off"))
     print("  where the difference (video off) goes: "
           f"setup {stacked['setup'] - direct['setup']:+.3f} s (the waiting child's handshake), "

@@ -56,8 +56,8 @@ def utcnow() -> datetime:
 
 def make_engine(url: str, pool_size: int | None = None, **options) -> Engine:
     """An engine; `pool_size` sizes its connection pool to the threads that use it (a server's), with
-    POOL_OVERFLOW more for work outside them. SQLite is set up for concurrent writers (_sqlite_pragmas); a
-    server's connections are tested before use when they have been idle (_test_if_idle)."""
+    POOL_OVERFLOW more for work outside them. SQLite is set up for concurrent writers (_sqlite_pragmas);
+    another database's connection is tested before use only when it has sat idle (_test_if_idle)."""
     if pool_size is not None and url != "sqlite://" and ":memory:" not in url:
         options = {"pool_size": pool_size, "max_overflow": POOL_OVERFLOW, **options}
     if url.startswith("sqlite"):
