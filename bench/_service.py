@@ -22,6 +22,12 @@ from core.models.runs import Run  # noqa: E402
 ADMIN = Principal(key_id=None, role="admin", cell_ids=frozenset())
 
 
+def cpu_seconds(pid: int, reaped: bool = False) -> float:
+    """User and system CPU time of a process so far; with `reaped`, that of the children it has reaped too."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return sum(int(f) for f in fields[11:(15 if reaped else 13)]) / os.sysconf("SC_CLK_TCK")
+
+
 @contextmanager
 def deployment(workers: int = 1, database_url: str | None = None):
     with tempfile.TemporaryDirectory(prefix="encore-bench-") as data_dir:

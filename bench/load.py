@@ -39,6 +39,7 @@ from pathlib import Path
 import httpx
 from sqlalchemy import text
 
+from bench._service import cpu_seconds
 from core.config import Settings
 from core.database import make_engine
 from tests.live import LiveServer, http_processes
@@ -231,12 +232,6 @@ def progress(message: str) -> None:
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, max(0, round(q * len(ordered)) - 1))]
-
-
-def cpu_seconds(pid: int) -> float:
-    """User and system CPU time of a process so far."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _cpu(usage: resource.struct_rusage) -> float:

@@ -45,6 +45,7 @@ sys.path[:] = [str(ROOT)] + [p for p in sys.path if p != str(ROOT / "bench")]  #
 import numpy as np  # noqa: E402
 
 import worker  # noqa: E402,F401  (headless rendering before mujoco)
+from bench._service import cpu_seconds  # noqa: E402
 from core import queue  # noqa: E402
 from core.blobs import BlobStore  # noqa: E402
 from core.config import Settings  # noqa: E402
@@ -239,9 +240,7 @@ class Stack:
 
     def jail_cpu(self) -> float:
         """CPU seconds of the zygote and of its children that it has reaped (namespace keepers, programs)."""
-        with open(f"/proc/{self.loop.runner.zygote.process.pid}/stat") as stat:
-            fields = stat.read().rsplit(")", 1)[1].split()
-        return sum(int(f) for f in fields[11:15]) / os.sysconf("SC_CLK_TCK")  # utime stime cutime cstime
+        return cpu_seconds(self.loop.runner.zygote.process.pid, reaped=True)
 
     def queue_episodes(self, cell: str, episodes: list[tuple[str, int]]) -> None:
         with transaction(self.sessions) as session:

@@ -168,10 +168,7 @@ def record_infra_failure(factory: sessionmaker[Session], job: Job, error: str, m
 def release(factory: sessionmaker[Session], job: Job) -> None:
     """Give an episode back untouched (the worker is shutting down)."""
     with transaction(factory) as session:
-        session.execute(
-            _update(Episode).where(*_HELD).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None),
-            _attempt(job),
-        )
+        session.execute(_RELEASE, _attempt(job))
         _worker_idle(session, job.owner)
 
 
@@ -250,6 +247,7 @@ _JOB = (  # the episode's seed and what its run, version, cell and task say, as 
 _HELD = (Episode.id == bindparam("held_id"), Episode.attempt == bindparam("held_attempt"),
          Episode.state == EpisodeState.LEASED)
 _RENEW = _update(Episode).where(*_HELD).values(lease_expires_at=bindparam("expires"))
+_RELEASE = _update(Episode).where(*_HELD).values(state=EpisodeState.QUEUED, lease_owner=None, lease_expires_at=None)
 _RECORD = _update(Episode).where(*_HELD).values(
     **{name: bindparam(f"result_{name}") for name in (*RESULT_FIELDS, *OPTIONAL_RESULT_FIELDS)},
     state=EpisodeState.DONE, lease_owner=None, lease_expires_at=None, finished_at=bindparam("now"))

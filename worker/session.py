@@ -139,12 +139,15 @@ class ApiSession:
         self.trace.append(entry)
 
 
+def _number(number: float):
+    return round(number, 5) if math.isfinite(number) else str(number)
+
+
 def summarize(value, depth: int = 0):
     """A short, JSON-safe account of any value for the trace: small arrays in full, big ones by shape,
     long strings and lists cut, nesting bounded, unknown types by name. It cannot raise."""
     if isinstance(value, float):  # first: a trace is mostly numbers (np.float64 is a float too)
-        number = float(value)
-        return round(number, 5) if math.isfinite(number) else str(number)
+        return _number(float(value))
     if isinstance(value, bool) or value is None:
         return value
     if isinstance(value, (int, np.integer)):
@@ -155,8 +158,8 @@ def summarize(value, depth: int = 0):
         if value.dtype == bool:
             return {"mask": list(value.shape), "pixels": int(value.sum())}
         if value.size <= TRACE_ARRAY_ITEMS and value.dtype.kind in "biuf":
-            if value.ndim == 1 and value.dtype.kind == "f" and depth < TRACE_DEPTH:  # a point: what the
-                return [round(x, 5) if x - x == 0 else str(x) for x in value.tolist()]  # list's path gives
+            if value.ndim == 1 and value.dtype.kind == "f" and depth < TRACE_DEPTH:  # a point, quicker
+                return [_number(x) for x in value.tolist()]  # than by its list's path, to the same account
             return summarize(value.tolist(), depth)
         return {"array": list(value.shape), "dtype": str(value.dtype)}
     if isinstance(value, str):
