@@ -84,7 +84,8 @@ def test_a_world_whose_model_comes_from_the_seed_is_rebuilt():
 
 
 def test_an_episode_on_a_warm_world_is_the_episode_on_a_new_one(runner, example_source):
-    runner.worlds.close()  # none kept from other tests: the first episode builds its world
+    runner.store_video()  # settles another test's last episode: its world goes back to the pool...
+    runner.worlds.close()  # ...which is emptied: the first episode builds its world
     strip = lambda result: [{k: v for k, v in t.items() if k != "ms"} for t in result.trace]  # noqa: E731
     built = runner.run(episode_spec(example_source, seed=53))
     runner.run(episode_spec(example_source, seed=52))
