@@ -169,13 +169,19 @@ def _in_child(action) -> tuple[bool, str]:
 
 
 def _try_pid_namespace() -> None:
-    _unshare(CLONE_NEWPID)
-    pid = os.fork()
-    if pid == 0:
-        os._exit(0 if os.getpid() == 1 else 1)
-    _, status = os.waitpid(pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise JailError("a child forked into a new PID namespace was not its pid 1")
+    """As the zygote does it, twice: each child is pid 1 of a namespace of its own."""
+    own = os.open("/proc/self/ns/pid", os.O_RDONLY | os.O_CLOEXEC)
+    for _ in range(2):
+        unshare_pid_namespace()
+        try:
+            pid = os.fork()
+            if pid == 0:
+                os._exit(0 if os.getpid() == 1 else 1)
+        finally:
+            enter_pid_namespace(own)
+        _, status = os.waitpid(pid, 0)
+        if os.waitstatus_to_exitcode(status) != 0:
+            raise JailError("a child forked into a new PID namespace was not its pid 1")
 
 
 def _try_filesystem_view(ns_flags: int) -> None:
@@ -241,12 +247,13 @@ def remove_cgroup(paths: list[Path]) -> None:
 
 # --- entering the jail, in the child -----------------------------------------------------------------
 def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], readable: list[str],
-          workspace: str | None = None, uid: int = NOBODY) -> None:
+          workspace: str | None = None, uid: int = NOBODY, seccomp_filter: bytes | None = None) -> None:
     """Apply every planned layer. A policy program reads no file at all; analysis code reads `readable`
     and its workspace (the packs), which becomes its working directory, and its opens may neither write
-    nor create, Landlock deciding where. `uid` is the child's own, from the pool, where there is one."""
+    nor create, Landlock deciding where. `uid` is the child's own, from the pool, where there is one;
+    `seccomp_filter`, its filter as prepared_seccomp_filter made it, where that could be done beforehand."""
     profile = set(plan.profile)
-    _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if its parent (zygote, or namespace keeper) dies, so does it
+    _prctl(PR_SET_PDEATHSIG, signal.SIGKILL)  # if its parent (the zygote) dies, so does it
     os.setsid()
     readable = [*readable, workspace] if workspace else []
     for path in cgroups:
@@ -269,7 +276,16 @@ def enter(plan: Plan, limits: Limits, keep_fds: list[int], cgroups: list[Path], 
         landlock.restrict(readable, plan.landlock_abi)
     _close_all_but(keep_fds)
     if "seccomp" in profile:
-        seccomp.install(plan.seccomp_arch, read_only_files=workspace is not None, own_pid=os.getpid())
+        seccomp.install(plan.seccomp_arch, read_only_files=workspace is not None, own_pid=os.getpid(),
+                        packed=seccomp_filter)
+
+
+def prepared_seccomp_filter(plan: Plan, analysis: bool) -> bytes | None:
+    """The children's seccomp filter, packed once, where it can be: it names the child's own pid, which is
+    known beforehand only in a PID namespace of its own (1)."""
+    if "seccomp" not in plan.profile or "pidns" not in plan.profile:
+        return None
+    return seccomp.pack(seccomp.assemble(plan.seccomp_arch, read_only_files=analysis, own_pid=1))
 
 
 def readable_paths(package_dirs: list[str]) -> list[str]:
@@ -313,6 +329,12 @@ def _close_all_but(keep: list[int]) -> None:
 def unshare_pid_namespace() -> None:
     """The caller's next child is the first process, pid 1, of a new PID namespace."""
     _unshare(CLONE_NEWPID)
+
+
+def enter_pid_namespace(fd: int) -> None:
+    """The caller's next children go into the PID namespace `fd` names (its own: then it can unshare again)."""
+    if _libc.setns(fd, CLONE_NEWPID) != 0:
+        raise OSError(ctypes.get_errno(), "setns(CLONE_NEWPID)")
 
 
 def _unshare(flags: int) -> None:

@@ -37,6 +37,7 @@ READ_ONLY_EXTRAS = ("getdents64", "readlink", "readlinkat", "chdir", "fchdir")
 PR_SET_NO_NEW_PRIVS = 38
 PR_SET_SECCOMP = 22
 SECCOMP_MODE_FILTER = 2
+SOCK_FILTER = "HBBI"  # code, jt, jf, k: struct sock_filter with the native alignment (8 bytes)
 
 
 class SockFilter(ctypes.Structure):
@@ -107,11 +108,17 @@ def assemble(arch: str, read_only_files: bool = False, own_pid: int = 0) -> list
     return program
 
 
-def install(arch: str, read_only_files: bool = False, own_pid: int = 0) -> None:
-    """Install the filter on the calling thread (and so on every thread it creates). Irreversible."""
-    instructions = assemble(arch, read_only_files, own_pid)
-    filters = (SockFilter * len(instructions))(*[SockFilter(*i) for i in instructions])
-    program = SockFprog(len(instructions), filters)
+def pack(instructions: list[tuple[int, int, int, int]]) -> bytes:
+    """The program as the kernel reads it: an array of struct sock_filter."""
+    return b"".join(struct.pack(SOCK_FILTER, *instruction) for instruction in instructions)
+
+
+def install(arch: str, read_only_files: bool = False, own_pid: int = 0, packed: bytes | None = None) -> None:
+    """Install the filter on the calling thread (and so on every thread it creates). Irreversible.
+    `packed`: the same program assembled and packed beforehand (a zygote does it once for its children)."""
+    packed = packed or pack(assemble(arch, read_only_files, own_pid))
+    buffer = ctypes.create_string_buffer(packed, len(packed))
+    program = SockFprog(len(packed) // struct.calcsize(SOCK_FILTER), ctypes.cast(buffer, ctypes.POINTER(SockFilter)))
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
         raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS)")
@@ -120,4 +127,4 @@ def install(arch: str, read_only_files: bool = False, own_pid: int = 0) -> None:
 
 
 def packed_size(arch: str) -> int:
-    return len(assemble(arch)) * struct.calcsize("HBBI")
+    return len(pack(assemble(arch)))

@@ -1,10 +1,9 @@
 """The zygote: a clean process, one per worker, that imports what programs may use and forks one
 jailed child per episode. It holds no simulator and no database handle, and its environment is scrubbed.
 
-Where the machine has PID namespaces, each child gets a fresh one: a namespace's first process is its
-pid 1, and a process can make only one, so the zygote forks a small keeper that makes the namespace,
-forks the child into it, and waits for it (passing its exit status on as its own). The child sees
-no process but itself; the keeper holds nothing.
+Where the machine has PID namespaces, each child gets a fresh one and is its pid 1: the zygote makes
+a namespace for its next child only (unshare), forks the child into it, and goes back to its own
+(setns) so that the next unshare makes another. The child sees no process but itself.
 
 Control channel (a SEQPACKET socket to the worker), msgpack messages:
   worker -> zygote  {"op": "spawn", "limits": {...}} with descriptors [down, up, output, frames]
@@ -18,10 +17,10 @@ from __future__ import annotations
 
 import ctypes
 import fcntl
+import gc
 import io
 import os
 import random
-import resource
 import select
 import signal
 import socket
@@ -35,14 +34,12 @@ from sandbox import filesystem, jail, policy
 
 MAX_CONTROL_BYTES = 1 << 16
 PR_SET_PDEATHSIG = 1
-KEEPER_REPORT_SECONDS = 10.0
 PROJECT_ROOT = str(Path(__file__).resolve().parent.parent)
 
 
 @dataclass
 class Child:
-    pid: int  # the program's process, as the worker sees it
-    waited: int  # the zygote's own child: the namespace keeper, or the program itself
+    pid: int  # the program's process, as the worker (and the zygote) sees it
     cgroups: list = field(default_factory=list)
     uid_lock: int | None = None  # the descriptor holding the child's uid in the pool
 
@@ -65,6 +62,8 @@ class Zygote:
         sys.path[:] = [p for p in sys.path if p != PROJECT_ROOT]  # everything needed is imported
         filesystem.prepare()
         self.plan = plan or jail.probe()
+        self.own_pid_namespace = os.open("/proc/self/ns/pid", os.O_RDONLY | os.O_CLOEXEC)
+        self.seccomp_filter = jail.prepared_seccomp_filter(self.plan, analysis=role == "analysis")
 
     def serve(self) -> None:
         layers = [vars(layer) for layer in self.plan.layers.values()]
@@ -104,49 +103,45 @@ class Zygote:
         if workspace is not None and not os.path.isdir(workspace):
             raise ValueError("the workspace is not a directory")
         self.spawned += 1
-        child = Child(pid=0, waited=0)
+        child = Child(pid=0)
         try:
             child.cgroups = jail.make_cgroup(self.plan, f"z{os.getpid()}-{self.spawned}", limits)
             uid = jail.NOBODY
             if self.plan.uid_pool is not None:
                 uid, child.uid_lock = self.plan.uid_pool.take()
             start = lambda: self._become_program(limits, fds, child.cgroups, workspace, uid)  # noqa: E731
-            if "pidns" in self.plan.profile:
-                child.waited, child.pid = self._fork_keeper(start)
-            else:
-                child.waited = child.pid = _fork(start)
+            child.pid = self._fork_alone(start) if "pidns" in self.plan.profile else _fork(start)
         except BaseException:
             self._release(child)
             raise
         finally:
             for fd in fds:
                 os.close(fd)
-        self.children[os.pidfd_open(child.waited)] = child
+        self.children[os.pidfd_open(child.pid)] = child
         return child.pid
 
-    def _fork_keeper(self, start) -> tuple[int, int]:
-        """(keeper, program): a keeper process makes a PID namespace and forks the program into it."""
-        report_r, report_w = os.pipe()
-        keeper = os.fork()
-        if keeper == 0:
-            os.close(report_r)
-            _keep_namespace(start, report_w)
-        os.close(report_w)
+    def _fork_alone(self, start) -> int:
+        """Fork the child as pid 1 of a PID namespace of its own. A process whose next child goes into a
+        new namespace cannot make another until it is back in its own one."""
+        jail.unshare_pid_namespace()
+        pid = None
         try:
-            ready = select.select([report_r], [], [], KEEPER_REPORT_SECONDS)[0]
-            report = os.read(report_r, 32) if ready else b""
-        finally:
-            os.close(report_r)
-        if not report.isdigit():
-            os.kill(keeper, signal.SIGKILL)
-            os.waitpid(keeper, 0)
-            raise jail.JailError("the namespace keeper did not start the child")
-        return keeper, int(report)
+            pid = _fork(start)
+            jail.enter_pid_namespace(self.own_pid_namespace)
+        except BaseException:
+            if pid is None:
+                jail.enter_pid_namespace(self.own_pid_namespace)
+            else:  # forked, but the zygote could not go back: no more namespaces, and no child kept
+                _kill_quietly(pid)
+                os.waitpid(pid, 0)
+            raise
+        return pid
 
     def _become_program(self, limits, fds, cgroups, workspace, uid) -> None:
         """In the forked child: never returns. With a workspace it runs analysis code, else a program."""
         try:
             self.control.close()
+            os.close(self.own_pid_namespace)
             for pidfd in self.children:
                 os.close(pidfd)
             # Lift the channel above the standard descriptors before the output takes over 1 and 2.
@@ -157,7 +152,8 @@ class Zygote:
             sys.stdout, sys.stderr = _text_stream(1), _text_stream(2)
             random.seed(0)  # every child starts from the same state, on any worker
             self.np.random.seed(0)
-            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable, workspace, uid)
+            jail.enter(self.plan, limits, [1, 2, down, up, frames], cgroups, self.readable, workspace, uid,
+                       self.seccomp_filter)
         except BaseException as exc:
             os.write(2, f"jail setup failed: {exc}\n".encode())
             os._exit(jail.JAIL_SETUP_FAILED)
@@ -173,13 +169,13 @@ class Zygote:
     def _kill(self, pid: int) -> None:
         for child in self.children.values():
             if child.pid == pid:
-                _kill_quietly(child.pid, group=True)
-                _kill_quietly(child.waited)
+                _kill_quietly(child.pid, group=True)  # with whatever it started
+                _kill_quietly(child.pid)  # before its setsid it leads no group
 
     def _on_exit(self, pidfd: int) -> None:
         child = self.children.pop(pidfd)
         os.close(pidfd)
-        _, status, usage = os.wait4(child.waited, 0)
+        _, status, usage = os.wait4(child.pid, 0)
         oom_killed = jail.oom_kills(child.cgroups) > 0
         self._release(child)
         _send(self.control, {"op": "exited", "pid": child.pid, "status": os.waitstatus_to_exitcode(status),
@@ -194,40 +190,18 @@ class Zygote:
     def _shutdown(self) -> None:
         for pidfd, child in list(self.children.items()):
             self._kill(child.pid)
-            os.waitpid(child.waited, 0)
+            os.waitpid(child.pid, 0)
             self._release(child)
 
 
 def _fork(start) -> int:
+    # What the zygote holds is the child's too, shared until written: frozen, no collection in either
+    # process walks it (writing to every object's header, so copying every page that holds one).
+    gc.freeze()
     pid = os.fork()
     if pid == 0:
         start()  # never returns
     return pid
-
-
-def _keep_namespace(start, report_w: int) -> None:
-    """In the keeper: never returns. Make the namespace, fork the child into it, report its pid, hold
-    nothing, wait, and end as the child ended (the same exit code, or the same signal)."""
-    try:
-        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        jail.unshare_pid_namespace()
-        pid = _fork(start)
-        os.write(report_w, str(pid).encode())
-        os.closerange(0, 1 << 20)
-        _, status = os.waitpid(pid, 0)
-    except BaseException:
-        os._exit(jail.JAIL_SETUP_FAILED)
-    code = os.waitstatus_to_exitcode(status)
-    if code < 0:
-        try:
-            resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-            if -code not in (signal.SIGKILL, signal.SIGSTOP):  # those two keep their default anyway
-                signal.signal(-code, signal.SIG_DFL)
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, [-code])
-            os.kill(os.getpid(), -code)
-        finally:
-            os._exit(128 - code)  # a signal that does not end a process: say which it was
-    os._exit(code)
 
 
 def _kill_quietly(pid: int, group: bool = False) -> None:

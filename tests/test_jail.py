@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from sandbox import jail, policy, uids
+from sandbox import jail, policy, protocol, uids
 from sandbox.launcher import JailUnavailable, ZygoteClient
 from sandbox.zygote import Zygote
 from tests.conftest import episode_spec
@@ -109,6 +109,26 @@ def test_a_running_child_is_confined(runner):
         assert int(seen["Uid"].split()[0]) >= uids.FIRST_UID
     elif os.geteuid() == 0:
         assert seen["Uid"].split()[0] == str(jail.NOBODY)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="PID namespaces need root")
+def test_children_alive_at_once_are_each_pid_1_of_a_namespace_of_their_own(runner):
+    """The zygote makes a namespace per child and goes back to its own between them (no keeper): every
+    child, the second and third included, is pid 1 of its own namespace, and the zygote's stays its own.
+    A child killed by a signal is reported with that signal."""
+    zygote = runner.zygote.ensure_running()
+    assert "pidns" in zygote.profile
+    children = [zygote.spawn(jail.Limits()) for _ in range(3)]
+    try:
+        for child in children:
+            protocol.recv(child.up_fd, max_bytes=64, arrays=False, deadline=time.monotonic() + 10)  # its hello
+        namespaces = {os.readlink(f"/proc/{child.pid}/ns/pid") for child in children}
+        assert [status_of(child.pid)["NSpid"].split() for child in children] == [[str(c.pid), "1"] for c in children]
+        assert len(namespaces) == 3 and os.readlink(f"/proc/{zygote.process.pid}/ns/pid") not in namespaces
+        assert os.readlink(f"/proc/{zygote.process.pid}/ns/pid") == os.readlink("/proc/self/ns/pid")
+    finally:
+        statuses = [child.kill() for child in children]
+    assert statuses == [-9, -9, -9]
 
 
 NON_ROOT_ATTEMPTS = {
