@@ -17,7 +17,7 @@ from pathlib import Path
 
 import msgpack
 
-from sandbox import jail
+from sandbox import jail, policy
 from sandbox.frames import FrameWriter
 
 ROOT = str(Path(__file__).resolve().parent.parent)
@@ -37,8 +37,11 @@ ENVIRONMENT = {
     "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
     # glibc sizes its malloc arenas by reading /sys on a new thread's first allocation, unless told
     "MALLOC_ARENA_MAX": "2",
+    # A child starts with no memory of its own: its arrays fault in 2 MiB pages, not 4 KiB ones, where the
+    # kernel offers transparent huge pages (a third of a numpy-heavy child's CPU went to page faults)
+    "GLIBC_TUNABLES": "glibc.malloc.hugetlb=1",
     "MPLBACKEND": "Agg",  # analysis plots render to memory
-    **{k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")},
+    **policy.ONE_THREAD,
 }
 
 

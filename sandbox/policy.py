@@ -14,6 +14,10 @@ ALLOWED_IMPORTS = frozenset({
     "cv2",
 })
 
+# Numerical libraries compute on one thread: a program, like the worker serving it, owns one CPU (a
+# thread pool would run on the others). Set in the environment before they are imported.
+ONE_THREAD = {name: "1" for name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")}
+
 # Imported too, so that the runtime and ordinary library calls never need a file once jailed.
 RUNTIME_MODULES = ("encodings.ascii", "encodings.latin_1", "encodings.utf_8", "encodings.idna", "inspect",
                    "linecache", "traceback", "importlib", "sandbox.child")
