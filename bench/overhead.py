@@ -17,8 +17,9 @@ each seed's fastest run in each mode is kept: the work is the same every time, s
 machine's noise (on these VMs a simulator step took up to a quarter longer in one run than in the
 next). Printed per backend: the median over the seeds of those episode wall times, in each mode, the
 ratios, and where the time goes. Worlds are warm in both (built once per task, reset by seed, where
-the simulator allows it). The bench pins itself, and so its zygote and children, to one CPU, as a
-worker does.
+the simulator allows it). The bench pins itself, and so its zygote and children, to one CPU, and its
+numerical libraries to one thread, as a worker does (and as the jail does for a program: a direct
+run's program would otherwise do its matrix products on two CPUs).
 
     .venv/bin/python bench/overhead.py [--seeds 3] [--repeats 3]   # Meta-World, robosuite one and two arms
     .venv-libero/bin/python bench/overhead.py               # LIBERO
@@ -42,6 +43,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [str(ROOT)] + [p for p in sys.path if p != str(ROOT / "bench")]  # bench/libero.py hides libero
 
+from sandbox.policy import ONE_THREAD  # noqa: E402
+
+os.environ.update(ONE_THREAD)  # before numpy: a direct run's program computes on one thread, as a jailed one does
 import numpy as np  # noqa: E402
 
 import worker  # noqa: E402,F401  (headless rendering before mujoco)
@@ -60,7 +64,7 @@ from server.programs.service import submit  # noqa: E402
 from server.runs.service import create_dev_run  # noqa: E402
 from worker.backends import EpisodeEnded, available  # noqa: E402
 from worker.episode import EpisodeSpec  # noqa: E402
-from worker.main import WorkerLoop, spec_for  # noqa: E402
+from worker.main import WorkerLoop, pin_threads, spec_for  # noqa: E402
 from worker.perception import Perception  # noqa: E402
 from worker.session import ApiSession  # noqa: E402
 from worker.worlds import Worlds, world_key  # noqa: E402
@@ -360,7 +364,7 @@ def main() -> None:
                         help="runs of each seed in each mode, the fastest kept (default 3)")
     parser.add_argument("--only", help="one backend label (e.g. metaworld)")
     args = parser.parse_args()
-    os.sched_setaffinity(0, {0})  # as a worker pins itself, its zygote and its programs to one CPU
+    pin_threads(0)  # as a worker pins itself, its zygote and its programs to one CPU
     seeds = list(range(51, 51 + args.seeds))
     cases = [(label, cell, program) for label, cell, program in CASES
              if cell_backend(cell) in available() and (args.only is None or args.only == label)]

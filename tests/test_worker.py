@@ -1,6 +1,9 @@
 """The worker loop against a real database: it runs claimed episodes through its jail, records each
 result once, and refuses sealed episodes when its jail is weaker than the configured minimum."""
 
+import os
+import threading
+
 import pytest
 
 from core.database import transaction
@@ -10,7 +13,9 @@ from core.models.runs import Episode, EpisodeState, Run
 from server.runs.service import create_dev_run
 from tests.conftest import PICK_PLACE_CELL
 from tests.test_queue import ADMIN
-from worker.main import WorkerLoop
+from sandbox.policy import ONE_THREAD
+from worker.executors import worker_environment
+from worker.main import WorkerLoop, pin_threads
 
 ESCAPE = "import numpy as np\n\ndef run(api):\n    np.lib.npyio.os.open('/etc/passwd', 0)\n"
 ORDINARY = "def run(api):\n    print(round(api.gripper()['width'], 2))\n"
@@ -113,3 +118,30 @@ def test_one_worker_per_backend_records_demonstrations_at_a_time(sessions):
     assert jobs.claim_job(sessions, "w4", 30) is None
     jobs.record_job_result(sessions, first, {})
     assert jobs.claim_job(sessions, "w4", 30).id == ids[1]  # once the first is done, the next one
+
+
+def test_a_pinned_worker_has_every_thread_on_its_cpu_and_one_thread_for_numerics(settings):
+    """A worker owns one CPU: threads started before it pinned itself (a BLAS pool starts at import) are
+    moved there too, and the workers an executor starts get numerical libraries on one thread."""
+    before = os.sched_getaffinity(0)
+    started, stop, seen = threading.Event(), threading.Event(), {}
+
+    def early_thread():
+        seen["tid"] = threading.get_native_id()
+        started.set()
+        stop.wait()
+
+    thread = threading.Thread(target=early_thread)
+    thread.start()
+    started.wait()
+    try:
+        assert os.sched_getaffinity(seen["tid"]) == before
+        pin_threads(0)
+        assert os.sched_getaffinity(seen["tid"]) == os.sched_getaffinity(0) == {0}
+    finally:
+        stop.set()
+        thread.join()
+        for task in os.listdir("/proc/self/task"):
+            os.sched_setaffinity(int(task), before)
+    environment = worker_environment(settings)
+    assert all(environment[name] == os.environ.get(name, "1") for name in ONE_THREAD)

@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from core.config import Settings
+from sandbox import policy
 
 log = logging.getLogger("encore.executor")
 RESTART_BACKOFF_SECONDS = 2.0
@@ -26,6 +27,7 @@ STOP_GRACE_SECONDS = 6.0  # then SIGKILL: `encore serve` must be gone, workers a
 
 def worker_environment(settings: Settings) -> dict:
     return {
+        **policy.ONE_THREAD,  # unless set otherwise: a worker owns one CPU
         **os.environ,
         "ENCORE_DATA_DIR": str(Path(settings.data_dir).resolve()),
         "ENCORE_DATABASE_URL": settings.resolved_database_url(),

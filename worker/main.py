@@ -141,7 +141,7 @@ class WorkerLoop:
         # Before the zygote and any thread start, so that they inherit both.
         os.nice(self.settings.worker_nice)
         if self.settings.cpu is not None:
-            os.sched_setaffinity(0, {self.settings.cpu % os.cpu_count()})
+            pin_threads(self.settings.cpu % os.cpu_count())
         self.capabilities = capabilities()
         queue.register_worker(self.factory, self.owner, os.getpid(),
                               {"jail": self.runner.profile, "backends": self.capabilities, "jobs": list(JOB_KINDS),
@@ -293,6 +293,16 @@ class WorkerLoop:
             if reaped := jobs.reap(self.factory, self.settings.max_attempts):
                 log.warning("requeued %d jobs with expired leases", reaped)
             queue.heartbeat(self.factory, self.owner)
+
+
+def pin_threads(cpu: int) -> None:
+    """Every thread of this process on `cpu`, those started at import (a BLAS pool's) too; what starts
+    later inherits it."""
+    for thread in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(thread), {cpu})
+        except ProcessLookupError:  # it ended meanwhile
+            pass
 
 
 def main(settings: Settings, name: str | None = None, supervisor: int | None = None) -> None:
