@@ -1,5 +1,6 @@
-"""Jail benchmarks: child start (zygote fork vs a fresh interpreter), the round trip of a tiny API call,
-and the transfer of a 256x256 RGB-D frame (sealed memfd vs the pipe, measured side by side).
+"""Jail benchmarks: child start (zygote fork vs a fresh interpreter), a child's whole life and the CPU
+it costs (an empty program and a numpy-heavy one), the round trip of a tiny API call, and the
+transfer of a 256x256 RGB-D frame (sealed memfd vs the pipe, measured side by side).
 
     .venv/bin/python bench/jail.py
 """
@@ -19,6 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from bench._service import cpu_seconds  # noqa: E402
 from sandbox import jail, protocol  # noqa: E402
 from sandbox.frames import FrameReader, FrameWriter  # noqa: E402
 from sandbox.launcher import ZygoteClient  # noqa: E402
@@ -51,6 +53,52 @@ def child_start() -> None:
           f"p90 {ms(sorted(forked)[int(0.9 * len(forked))])}   (target <= 10 ms)")
     print(f"  fresh interpreter + numpy median {ms(statistics.median(fresh))}   "
           f"ratio {statistics.median(fresh) / statistics.median(forked):.1f}x")
+
+
+EMPTY_PROGRAM = "def run(api):\n    pass\n"
+# Three point clouds from a 256x256 depth image, as a perception program makes them: its arrays are
+# memory the child has never touched.
+NUMPY_PROGRAM = """
+import numpy as np
+
+def run(api):
+    depth = np.linspace(0.5, 1.5, 256 * 256, dtype=np.float32).reshape(256, 256)
+    for _ in range(3):
+        v, u = np.indices(depth.shape)
+        cloud = np.stack([(u - 128) / 200 * depth, (v - 128) / 200 * depth, depth, np.ones_like(depth)], axis=-1)
+        points = cloud.reshape(-1, 4) @ np.eye(4).T
+        np.median(points[(points[:, 0] > 0.1) & (points[:, 2] < 1.2)], axis=0)
+"""
+
+
+def child_life() -> None:
+    """Spawn, hello, the program's source, its exit message, killed and reaped, one child after another:
+    the wall time of each, and the CPU the zygote and its children spent (the zygote's own, and that of
+    the children it reaped)."""
+    print("a child's whole life (spawn to reaped), one after another")
+    for label, source in (("empty program", EMPTY_PROGRAM), ("numpy program", NUMPY_PROGRAM)):
+        zygote = ZygoteClient().start()
+        for _ in range(3):
+            _live_once(zygote, source)
+        walls, cpu = [], cpu_seconds(zygote.process.pid, reaped=True)
+        for _ in range(REPEATS):
+            started = time.perf_counter()
+            _live_once(zygote, source)
+            walls.append(time.perf_counter() - started)
+        cpu = (cpu_seconds(zygote.process.pid, reaped=True) - cpu) / REPEATS
+        zygote.close()
+        print(f"  {label:<14} median {ms(statistics.median(walls))}   CPU of the zygote and child {ms(cpu)}")
+
+
+def _live_once(zygote: ZygoteClient, source: str) -> None:
+    program = zygote.spawn(jail.Limits())
+    deadline = time.monotonic() + 10
+    protocol.recv(program.up_fd, max_bytes=64, arrays=False, deadline=deadline)  # its hello
+    protocol.send(program.down_fd, {"op": "start", "source": source}, deadline=deadline)
+    message = protocol.recv(program.up_fd, max_bytes=1 << 16, arrays=False, deadline=deadline)
+    if message.get("op") != "exit" or message.get("status") != "returned":
+        raise RuntimeError(f"the program did not return: {message}")
+    program.kill()
 
 
 ROUND_TRIP_PROGRAM = """
@@ -119,5 +167,6 @@ def frame_transfer() -> None:
 if __name__ == "__main__":
     os.sched_setaffinity(0, {0})  # as a worker pins itself, its zygote and its programs to one CPU
     child_start()
+    child_life()
     round_trip()
     frame_transfer()
