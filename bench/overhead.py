@@ -16,8 +16,9 @@ settle before the next starts. Each mode's band runs --repeats times (the modes'
 each seed's fastest run in each mode is kept: the work is the same every time, so what varies is the
 machine's noise (on these VMs a simulator step took up to a quarter longer in one run than in the
 next). Printed per backend: the median over the seeds of those episode wall times, in each mode, the
-ratios, and where the time goes. Worlds are warm in both (built once per task, reset by seed, where
-the simulator allows it). The bench pins itself, and so its zygote and children, to one CPU, and its
+ratios, and where the time goes. Both modes take their world from the worker's pool: one warm world
+per task, built once and reset by seed where the simulator allows it, the same instance in both (two
+instances of one model ran a tenth apart in speed). The bench pins itself, and so its zygote and children, to one CPU, and its
 numerical libraries to one thread, as a worker does (and as the jail does for a program: a direct
 run's program would otherwise do its matrix products on two CPUs).
 
@@ -188,6 +189,7 @@ class Stack:
         self.finals: list[np.ndarray] = []
         self.video_after = self.next_fork = 0.0
         worlds, runner = self.loop.runner.worlds, self.loop.runner
+        self.worlds = worlds  # the direct runs take theirs from here too: the same simulator instance in both modes
         give_back, hand_over, prepare = worlds.give_back, self.loop.hand_over_video, runner.prepare
 
         def keep_final(world, key, reusable=True):  # the world's state as its episode left it
@@ -278,7 +280,7 @@ class Stack:
         self.loop.close()
 
 
-def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seeds: list[int], repeats: int) -> dict:
+def bench_case(stack: Stack, cell: str, source: str, seeds: list[int], repeats: int) -> dict:
     """Each mode runs the seeds as one band, `repeats` times, the modes' order rotating (each goes first
     in turn); per seed and mode, the fastest run is kept: the same work each time, so the rest is the
     machine's noise. A stack band starts with an untimed lead episode (a capture), so that every timed
@@ -286,13 +288,13 @@ def bench_case(stack: Stack, direct_worlds: Worlds, cell: str, source: str, seed
     camera = builtin.task_by_id(cell.rsplit(".", 2)[0]).cameras[0]
     lead = (WARM_UP.replace("CAMERA", repr(camera)), WARM_UP_SEED)
     band = [(source, seed) for seed in seeds]
-    for spec in stack.claim_specs(cell, [lead]):  # builds the direct world
-        direct_episode(direct_worlds, spec)
+    for spec in stack.claim_specs(cell, [lead]):  # builds the world both modes use
+        direct_episode(stack.worlds, spec)
     runs = {mode: {seed: [] for seed in seeds} for mode in MODES}
     for repeat in range(repeats):
         for mode in MODES[repeat % len(MODES):] + MODES[:repeat % len(MODES)]:
             if mode == "direct":
-                measured = [direct_episode(direct_worlds, spec) for spec in stack.claim_specs(cell, band)]
+                measured = [direct_episode(stack.worlds, spec) for spec in stack.claim_specs(cell, band)]
                 time.sleep(SETTLE_SECONDS)
             else:
                 measured = stack.band(cell, [lead, *band], video=mode == "stack, video on")
@@ -370,16 +372,14 @@ def main() -> None:
              if cell_backend(cell) in available() and (args.only is None or args.only == label)]
     with tempfile.TemporaryDirectory(prefix="encore-overhead-") as tmp:
         stack = Stack(Path(tmp))
-        direct_worlds = Worlds()
         try:
             for label, cell, program in cases:
                 source = program.read_text() if isinstance(program, Path) else program
                 started = time.monotonic()
-                measured = bench_case(stack, direct_worlds, cell, source, seeds, args.repeats)
+                measured = bench_case(stack, cell, source, seeds, args.repeats)
                 report(label, cell, seeds, measured)
                 print(f"  ({time.monotonic() - started:.0f} s for this backend)")
         finally:
-            direct_worlds.close()
             stack.close()
 
 
