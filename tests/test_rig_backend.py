@@ -88,6 +88,9 @@ def test_grip_opens_and_closes_the_jaw(backend):
 
 def test_refusals_are_api_errors_and_nothing_moves(backend):
     backend.move([0.30, 0.0, 0.20], PITCHED, arm=0)
+    deadline = time.monotonic() + 5  # the simulated controllers run in real time: on a busy machine the arm
+    while settled(backend, 0, 0.1) > 0.0005 and time.monotonic() < deadline:  # is still settling here
+        pass
     before = backend.eef(0)["pos"]
     with pytest.raises(ValueError, match="outside the rig's workspace"):
         backend.move([0.30, 0.0, -0.05], arm=0)  # under the table
@@ -101,7 +104,7 @@ def test_refusals_are_api_errors_and_nothing_moves(backend):
         backend.eef("robot2")
     with pytest.raises(ValueError, match="finite"):
         backend.grip(float("nan"), arm=0)
-    assert np.linalg.norm(backend.eef(0)["pos"] - before) < 0.005  # what settling after the last move leaves
+    assert np.linalg.norm(backend.eef(0)["pos"] - before) < 0.002
 
 
 def test_a_controller_fault_ends_the_episode_as_arm_fault_and_halts_the_arms(sim_rig, backend):
