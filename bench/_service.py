@@ -28,6 +28,18 @@ def cpu_seconds(pid: int, reaped: bool = False) -> float:
     return sum(int(f) for f in fields[11:(15 if reaped else 13)]) / os.sysconf("SC_CLK_TCK")
 
 
+def machine_yardstick_ms() -> float:
+    """This machine's speed today: the fastest of three runs of a fixed pure-Python loop (a million
+    additions), in ms. The VMs here ran the same code up to three times slower from one day to the next,
+    so figures from different days compare only beside this."""
+    def once() -> float:
+        started, total = time.perf_counter(), 0
+        for i in range(1_000_000):
+            total += i
+        return (time.perf_counter() - started) * 1000
+    return round(min(once() for _ in range(3)), 1)
+
+
 @contextmanager
 def deployment(workers: int = 1, database_url: str | None = None):
     with tempfile.TemporaryDirectory(prefix="encore-bench-") as data_dir:

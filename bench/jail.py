@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench._service import cpu_seconds  # noqa: E402
+from bench._service import cpu_seconds, machine_yardstick_ms  # noqa: E402
 from sandbox import jail, protocol  # noqa: E402
 from sandbox.frames import FrameReader, FrameWriter  # noqa: E402
 from sandbox.launcher import ZygoteClient  # noqa: E402
@@ -166,6 +166,7 @@ def frame_transfer() -> None:
 
 if __name__ == "__main__":
     os.sched_setaffinity(0, {0})  # as a worker pins itself, its zygote and its programs to one CPU
+    print(f"machine yardstick (bench/_service.py): {machine_yardstick_ms()} ms")
     child_start()
     child_life()
     round_trip()

@@ -39,7 +39,7 @@ from pathlib import Path
 import httpx
 from sqlalchemy import text
 
-from bench._service import cpu_seconds
+from bench._service import cpu_seconds, machine_yardstick_ms
 from core.config import Settings
 from core.database import make_engine
 from tests.live import LiveServer, http_processes
@@ -279,6 +279,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     result["agents_cpu"] = {"seconds": round(agents_cpu, 1), "share_of_a_core": round(agents_cpu / elapsed, 2)}
     result["machine_load_average"] = {"start": round(load, 1), "end": round(os.getloadavg()[0], 1),
                                       "cpus": os.cpu_count()}
+    result["machine_yardstick_ms"] = machine_yardstick_ms()
     return result
 
 

@@ -50,7 +50,7 @@ os.environ.update(ONE_THREAD)  # before numpy: a direct run's program computes o
 import numpy as np  # noqa: E402
 
 import worker  # noqa: E402,F401  (headless rendering before mujoco)
-from bench._service import cpu_seconds  # noqa: E402
+from bench._service import cpu_seconds, machine_yardstick_ms  # noqa: E402
 from core import queue  # noqa: E402
 from core.blobs import BlobStore  # noqa: E402
 from core.config import Settings  # noqa: E402
@@ -367,6 +367,7 @@ def main() -> None:
     parser.add_argument("--only", help="one backend label (e.g. metaworld)")
     args = parser.parse_args()
     pin_threads(0)  # as a worker pins itself, its zygote and its programs to one CPU
+    print(f"machine yardstick (bench/_service.py): {machine_yardstick_ms()} ms")
     seeds = list(range(51, 51 + args.seeds))
     cases = [(label, cell, program) for label, cell, program in CASES
              if cell_backend(cell) in available() and (args.only is None or args.only == label)]
