@@ -295,7 +295,8 @@ def readable_paths(package_dirs: list[str]) -> list[str]:
     base = {"installed_base": sys.base_prefix, "installed_platbase": sys.base_exec_prefix,
             "base": sys.base_prefix, "platbase": sys.base_exec_prefix}
     paths = {sysconfig.get_path("stdlib", vars=base), sysconfig.get_path("platstdlib", vars=base), *package_dirs}
-    paths = sorted(p for p in paths if p and os.path.exists(p))
+    paths = {path for p in paths if p and os.path.exists(p) for path in (p, os.path.realpath(p))}
+    paths = sorted(paths)  # each by its name and its real one: a library that resolves a link finds itself
     return [p for p in paths if not any(p.startswith(other + os.sep) for other in paths)]  # no nested ones
 
 

@@ -213,3 +213,13 @@ def test_doctor_reports_layers_and_the_sealed_minimum():
     human = subprocess.run([sys.executable, "-m", "server.cli.main", "doctor"], capture_output=True, text=True,
                            timeout=120).stdout
     assert "landlock" in human and "met: sealed evaluation runs here" in human
+
+
+def test_a_readable_directory_reached_through_a_link_is_readable_by_its_real_name_too(tmp_path):
+    """A virtual environment behind a symlink: its libraries may resolve their own paths (matplotlib's font
+    cache does), and the analysis jail's view must hold them there too."""
+    real = tmp_path / "real" / "site-packages"
+    real.mkdir(parents=True)
+    (tmp_path / "linked").symlink_to(tmp_path / "real")
+    paths = jail.readable_paths([str(tmp_path / "linked" / "site-packages")])
+    assert str(tmp_path / "linked" / "site-packages") in paths and str(real) in paths
