@@ -251,6 +251,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     progress(f"sealing {baseline_cell} alone")
     alone = seal_band(admin, baseline_cell)
     progress(f"sealed band alone: {alone and round(alone, 1)} s; {agents} agents for {seconds:g} s")
+    yardstick = machine_yardstick_ms()  # before the load: the agents' queued episodes outlast their window
     server_cpu, load = server_cpu_seconds(server.process.pid), os.getloadavg()[0]
     reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.monotonic()
@@ -279,7 +280,7 @@ def measure(server: LiveServer, agents: int, seconds: float, backend: str) -> di
     result["agents_cpu"] = {"seconds": round(agents_cpu, 1), "share_of_a_core": round(agents_cpu / elapsed, 2)}
     result["machine_load_average"] = {"start": round(load, 1), "end": round(os.getloadavg()[0], 1),
                                       "cpus": os.cpu_count()}
-    result["machine_yardstick_ms"] = machine_yardstick_ms()
+    result["machine_yardstick_ms"] = yardstick
     return result
 
 

@@ -189,7 +189,6 @@ class Stack:
         self.finals: list[np.ndarray] = []
         self.video_after = self.next_fork = 0.0
         worlds, runner = self.loop.runner.worlds, self.loop.runner
-        self.worlds = worlds  # the direct runs take theirs from here too: the same simulator instance in both modes
         give_back, hand_over, prepare = worlds.give_back, self.loop.hand_over_video, runner.prepare
 
         def keep_final(world, key, reusable=True):  # the world's state as its episode left it
@@ -275,6 +274,11 @@ class Stack:
         if video:
             parts["video proc"] = self.video_cpu[job.episode_id]
         return Measured(wall, parts, outcome, final)
+
+    @property
+    def worlds(self) -> Worlds:
+        """The worker's pool; the direct runs take theirs from it too: the same simulator instance in both modes."""
+        return self.loop.runner.worlds
 
     def close(self) -> None:
         self.loop.close()
