@@ -50,6 +50,17 @@ def settled(backend, arm, seconds=0.3):
     return float(np.linalg.norm(backend.eef(arm)["pos"] - before))
 
 
+def at_rest(backend, arm, timeout=10.0) -> np.ndarray:
+    """Where the tool comes to rest: still within 0.2 mm over three windows of 0.2 s running. The simulated
+    controllers step in real time but fall behind on a busy machine, so a single still window can be a
+    stalled simulator, not a settled arm."""
+    deadline, still = time.monotonic() + timeout, 0
+    while still < 3 and time.monotonic() < deadline:
+        still = still + 1 if settled(backend, arm, 0.2) < 0.0002 else 0
+    assert still == 3, "the arm did not come to rest"
+    return backend.eef(arm)["pos"]
+
+
 def test_both_arms_report_their_tool_in_robot0s_frame(backend):
     for arm, y in (("robot0", 0.0), ("robot1", -0.6)):
         eef = backend.eef(arm)
@@ -88,10 +99,7 @@ def test_grip_opens_and_closes_the_jaw(backend):
 
 def test_refusals_are_api_errors_and_nothing_moves(backend):
     backend.move([0.30, 0.0, 0.20], PITCHED, arm=0)
-    deadline = time.monotonic() + 5  # the simulated controllers run in real time: on a busy machine the arm
-    while settled(backend, 0, 0.1) > 0.0005 and time.monotonic() < deadline:  # is still settling here
-        pass
-    before = backend.eef(0)["pos"]
+    before = at_rest(backend, 0)
     with pytest.raises(ValueError, match="outside the rig's workspace"):
         backend.move([0.30, 0.0, -0.05], arm=0)  # under the table
     with pytest.raises(ValueError, match="outside the rig's workspace"):
@@ -104,7 +112,7 @@ def test_refusals_are_api_errors_and_nothing_moves(backend):
         backend.eef("robot2")
     with pytest.raises(ValueError, match="finite"):
         backend.grip(float("nan"), arm=0)
-    assert np.linalg.norm(backend.eef(0)["pos"] - before) < 0.002
+    assert np.linalg.norm(at_rest(backend, 0) - before) < 0.002  # a refused motion that started would go cm
 
 
 def test_a_controller_fault_ends_the_episode_as_arm_fault_and_halts_the_arms(sim_rig, backend):
