@@ -37,9 +37,12 @@ ENVIRONMENT = {
     "PATH": "/usr/bin:/bin", "LANG": "C.UTF-8", "HOME": "/nonexistent", "PYTHONHASHSEED": "0",
     # glibc sizes its malloc arenas by reading /sys on a new thread's first allocation, unless told
     "MALLOC_ARENA_MAX": "2",
-    # A child starts with no memory of its own: its arrays fault in 2 MiB pages, not 4 KiB ones, where the
-    # kernel offers transparent huge pages (a third of a numpy-heavy child's CPU went to page faults)
-    "GLIBC_TUNABLES": "glibc.malloc.hugetlb=1",
+    # A child starts with no memory of its own, and a third of a numpy-heavy child's CPU went to page faults.
+    # Its arrays fault in 2 MiB pages where the kernel offers transparent huge pages (hugetlb=1), and they
+    # come from the heap and go back to it, to be reused without faulting again, up to the thresholds a
+    # long-lived process reaches by itself (glibc raises them as it frees large blocks: 32 MiB, twice that):
+    # a fresh process would map and unmap each large array anew until then.
+    "GLIBC_TUNABLES": "glibc.malloc.hugetlb=1:glibc.malloc.mmap_threshold=33554432:glibc.malloc.trim_threshold=67108864",
     "MPLBACKEND": "Agg",  # analysis plots render to memory
     **policy.ONE_THREAD,
 }
