@@ -6,7 +6,6 @@ holds no simulator, no database handle and no benchmark path, only the two ends 
 
 from __future__ import annotations
 
-import inspect
 import linecache
 import os
 import sys
@@ -68,21 +67,21 @@ class Api:
 
 
 def _api_method(call):
-    parameters = [inspect.Parameter("self", inspect.Parameter.POSITIONAL_OR_KEYWORD)]
-    for p in call.params:
-        default = inspect.Parameter.empty if p.default is REQUIRED else p.default
-        parameters.append(inspect.Parameter(p.name, inspect.Parameter.POSITIONAL_OR_KEYWORD, default=default))
-    signature = inspect.Signature(parameters)
-
-    def method(self, *args, **kwargs):
-        bound = signature.bind(self, *args, **kwargs)
-        bound.apply_defaults()
-        values = list(bound.arguments.values())[1:]
-        return self._channel.call(call.name, [_plain(v) for v in values])
-
-    method.__name__ = call.name
-    method.__doc__ = call.doc
-    method.__signature__ = signature
+    """A method with the call's own signature, made from source: a call costs a plain function call, where
+    binding a generic signature took 6 us of every request."""
+    names = [p.name for p in call.params]
+    source = (f"def {call.name}(self, {', '.join(names)}):\n"
+              f"    return self._channel.call({call.name!r}, [{', '.join(f'_plain({n})' for n in names)}])\n")
+    namespace = {"_plain": _plain}
+    exec(compile(source, f"<api.{call.name}>", "exec"), namespace)
+    method = namespace[call.name]
+    defaults = [p.default for p in call.params]
+    while defaults and defaults[0] is REQUIRED:
+        defaults.pop(0)
+    if REQUIRED in defaults:
+        raise ValueError(f"{call.name}: a required parameter after an optional one")
+    method.__defaults__ = tuple(defaults) or None
+    method.__doc__, method.__qualname__ = call.doc, f"Api.{call.name}"
     return method
 
 

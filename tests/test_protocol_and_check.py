@@ -217,3 +217,40 @@ def test_every_violation_is_listed():
 def test_provenance_must_be_a_literal():
     verdict = check("PROVENANCE = dict(a=1)\n\ndef run(api):\n    pass\n")
     assert [v.code for v in verdict.violations] == ["provenance"]
+
+
+def test_the_api_methods_take_the_call_tables_signatures():
+    """Each `api` method has its call's own parameters and defaults (a program's `help(api.move)` says
+    so), sends its arguments as plain data in the table's order, and a call the signature refuses raises
+    TypeError in the program without a request."""
+    import inspect
+
+    from sandbox.api_spec import CALLS, REQUIRED
+    from sandbox.child import Api
+
+    class Recording:
+        def __init__(self):
+            self.sent = []
+
+        def call(self, name, args):
+            self.sent.append((name, args))
+
+    channel = Recording()
+    api = Api(channel)
+    for call in CALLS.values():
+        if call.name == "log":  # joins its parts into one line itself
+            continue
+        parameters = list(inspect.signature(getattr(api, call.name)).parameters.values())
+        assert [(p.name, p.default) for p in parameters] == [
+            (p.name, inspect.Parameter.empty if p.default is REQUIRED else p.default) for p in call.params]
+        assert getattr(api, call.name).__doc__ == call.doc
+    api.move(np.array([0.1, 0.2, 0.3]), arm=np.int64(1))
+    api.move_path(pts=[(0.1, 0.2, 0.3), np.zeros(3)])
+    api.eef()
+    assert channel.sent == [("move", [[0.1, 0.2, 0.3], None, 1]),
+                            ("move_path", [[[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]], None, None]), ("eef", [None])]
+    assert type(channel.sent[0][1][2]) is int  # a numpy integer goes out as a plain one
+    for bad in (lambda: api.move(), lambda: api.eef(0, 1), lambda: api.grip(w=0.0, width=1.0)):
+        with pytest.raises(TypeError):
+            bad()
+    assert len(channel.sent) == 3
