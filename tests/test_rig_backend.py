@@ -116,6 +116,7 @@ def test_refusals_are_api_errors_and_nothing_moves(backend):
 
 
 def test_a_controller_fault_ends_the_episode_as_arm_fault_and_halts_the_arms(sim_rig, backend):
+    at_rest(backend, 0)  # not still settling from the previous test
     backend.move([0.30, -0.55, 0.20], arm=1)
     sim_rig.fault(1)  # robot1's controller: joint overheated
     time.sleep(0.3)
@@ -133,9 +134,7 @@ def test_the_watchdog_stops_a_motion_at_once_and_the_arm_holds(backend):
         backend.move([0.42, 0.0, 0.12], PITCHED, arm=0)  # 0.2 m: 0.8 s at the speed limit
     assert ended.value.reason == "wall_clock" and time.monotonic() - started < 0.6
     backend.watchdog = None
-    time.sleep(0.2)
-    assert backend.eef(0)["pos"][0] < 0.36  # stopped well short of the target
-    assert settled(backend, 0) < 0.001  # and holds there
+    assert at_rest(backend, 0)[0] < 0.36  # it comes to rest well short of the target, and holds there
 
 
 def test_one_episode_at_a_time_per_rig(sim_rig, backend):

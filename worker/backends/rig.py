@@ -256,11 +256,10 @@ class RigBackend(Backend):
     # --- the episode's limits reach every motion ---------------------------------------------------
     def _tick(self) -> None:
         def once() -> bool:
-            reason = self.watchdog() if self.watchdog is not None else None
-            if reason is not None:
-                raise EpisodeEnded(reason, f"{reason}: the motion under way was stopped and the arms halted")
+            self._heed_watchdog()
             self._next_tick = max(self._next_tick + CONTROL_PERIOD, time.monotonic())
             time.sleep(max(self._next_tick - time.monotonic(), 0.0))
+            self._heed_watchdog()  # a limit reached in this tick's sleep reached into the motion, even its last tick
             return False  # no success predicate: a person judges the rig's episodes
 
         try:
@@ -268,6 +267,11 @@ class RigBackend(Backend):
         except BaseException:  # the watchdog, the horizon, the worker's shutdown: stop every arm now
             self.halt()
             raise
+
+    def _heed_watchdog(self) -> None:
+        reason = self.watchdog() if self.watchdog is not None else None
+        if reason is not None:
+            raise EpisodeEnded(reason, f"{reason}: the motion under way was stopped and the arms halted")
 
     def _guard(self, fn, *args):
         """A driver call; a controller fault halts every arm and ends the episode as arm_fault."""
