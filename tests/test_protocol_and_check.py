@@ -1,5 +1,6 @@
 """The channel's framing and the static check, on their own."""
 
+import inspect
 import os
 
 import msgpack
@@ -7,7 +8,8 @@ import numpy as np
 import pytest
 
 from sandbox import protocol
-from sandbox.api_spec import ArgumentError, validate
+from sandbox.api_spec import CALLS, REQUIRED, ArgumentError, validate
+from sandbox.child import Api
 from sandbox.static_check import check
 
 
@@ -223,11 +225,6 @@ def test_the_api_methods_take_the_call_tables_signatures():
     """Each `api` method has its call's own parameters and defaults (a program's `help(api.move)` says
     so), sends its arguments as plain data in the table's order, and a call the signature refuses raises
     TypeError in the program without a request."""
-    import inspect
-
-    from sandbox.api_spec import CALLS, REQUIRED
-    from sandbox.child import Api
-
     class Recording:
         def __init__(self):
             self.sent = []
