@@ -75,6 +75,20 @@ def test_other_cells_versions_and_runs_are_404_for_an_agent(client, keys):
     assert submit(client, keys["other"]).status_code == 404
 
 
+def test_an_episode_read_says_which_is_missing_and_hides_other_cells(client, keys):
+    version = submit(client, keys["agent"]).json()
+    run = client.post(f"{API}/versions/{version['id']}/runs", json={"seeds": [51]}, headers=auth(keys["agent"])).json()
+    unknown = client.get(f"{API}/runs/{run['id'] + 1000}/episodes/51", headers=auth(keys["agent"]))
+    other_cells = client.get(f"{API}/runs/{run['id']}/episodes/51", headers=auth(keys["other"]))
+    assert unknown.status_code == other_cells.status_code == 404
+    assert unknown.json()["detail"] == f"run {run['id'] + 1000} not found"
+    assert other_cells.json()["detail"] == f"run {run['id']} not found"  # as if it did not exist
+    no_seed = client.get(f"{API}/runs/{run['id']}/episodes/52", headers=auth(keys["agent"]))
+    assert no_seed.status_code == 404 and no_seed.json()["detail"] == f"run {run['id']} has no episode for seed 52"
+    episode = client.get(f"{API}/runs/{run['id']}/episodes/51", headers=auth(keys["agent"]))
+    assert episode.status_code == 200 and episode.json()["seed"] == 51 and episode.json()["run"] == run["id"]
+
+
 def test_keys_need_an_admin(client, keys):
     body = {"role": "agent", "cells": [PICK_PLACE_CELL]}
     assert client.post(f"{API}/keys", json=body, headers=auth(keys["agent"])).status_code == 403

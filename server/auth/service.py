@@ -8,7 +8,7 @@ import hmac
 import secrets
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from core.models.auth import ApiKey, api_key_cells
@@ -68,16 +68,16 @@ def create_key(session: Session, role: str, cell_ids: list[str], name: str = "")
     return key, plaintext
 
 
+# One query for every request, built once: the key's columns and its cells' ids, not its cells' rows.
+KEY_BY_PREFIX = select(ApiKey.id, ApiKey.role, ApiKey.secret_sha256, ApiKey.revoked_at, api_key_cells.c.cell_id) \
+    .outerjoin(api_key_cells, api_key_cells.c.key_id == ApiKey.id).where(ApiKey.prefix == bindparam("prefix"))
+
+
 def authenticate(session: Session, plaintext: str) -> Principal | None:
     parts = plaintext.split("_", 2)
     if len(parts) != 3 or parts[0] != "enc":
         return None
-    # One query for every request: the key's columns and its cells' ids, not its cells' rows.
-    rows = session.execute(
-        select(ApiKey.id, ApiKey.role, ApiKey.secret_sha256, ApiKey.revoked_at, api_key_cells.c.cell_id)
-        .outerjoin(api_key_cells, api_key_cells.c.key_id == ApiKey.id)
-        .where(ApiKey.prefix == parts[1])
-    ).all()
+    rows = session.execute(KEY_BY_PREFIX, {"prefix": parts[1]}).all()
     if not rows or rows[0].revoked_at is not None:
         return None
     if not hmac.compare_digest(rows[0].secret_sha256, _digest(plaintext)):

@@ -2,9 +2,9 @@ from __future__ import annotations
 
 import random
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, defer, joinedload
+from sqlalchemy.orm import Session, defer, joinedload, lazyload
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog import development
@@ -113,14 +113,23 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
 EPISODE_DETAIL = (Episode.trace, Episode.output, Episode.environment, Episode.timing)
 
 
+# The two reads an agent polls, built once: building a statement with its loader options took a sixth of
+# a status read's CPU. A run's status reads it in one query, its episodes without EPISODE_DETAIL.
+RUN_SUMMARY = select(Run).where(Run.id == bindparam("run_id")).options(
+    joinedload(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
+    joinedload(Run.version).load_only(ProgramVersion.number),  # the view's version_ref, not the source
+    joinedload(Run.cell).load_only(Cell.dev_feedback),
+)
+# An episode with its run and the run's cell (task and suite joined with it, for `released`) in one query,
+# not its run's other episodes, which loading a Run otherwise brings in full (Run.episodes, selectin).
+EPISODE_WITH_RUN = select(Episode).where(Episode.run_id == bindparam("run_id"), Episode.seed == bindparam("seed")) \
+    .options(joinedload(Episode.run).options(lazyload(Run.episodes), joinedload(Run.cell)))
+
+
 def get_run(session: Session, principal: Principal, run_id: int, *, summary: bool = False) -> Run:
     """The run; with `summary`, its episodes without EPISODE_DETAIL (for its view, not an episode's)."""
     # Loaded here, then found in the session by get_in_scope's scope check (held: the session's map is weak).
-    loaded = session.scalars(select(Run).where(Run.id == run_id).options(  # one query, one round trip
-        joinedload(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
-        joinedload(Run.version).load_only(ProgramVersion.number),  # the view's version_ref, not the source
-        joinedload(Run.cell).load_only(Cell.dev_feedback),
-    )).unique().all() if summary else None
+    loaded = session.scalars(RUN_SUMMARY, {"run_id": run_id}).unique().all() if summary else None
     run = get_in_scope(session, principal, Run, run_id, "run")
     del loaded
     return run
@@ -136,8 +145,9 @@ def list_runs(session: Session, principal: Principal, cell_id: str | None = None
 
 
 def get_episode(session: Session, principal: Principal, run_id: int, seed: int) -> Episode:
-    run = get_run(session, principal, run_id)
-    episode = session.scalar(select(Episode).where(Episode.run_id == run.id, Episode.seed == seed))
-    if episode is None:
+    """The episode of the run for that seed; a run outside the caller's cells is as missing as one that is not."""
+    episode = session.scalar(EPISODE_WITH_RUN, {"run_id": run_id, "seed": seed})
+    if episode is None or not principal.can_see(episode.run.cell_id):
+        get_run(session, principal, run_id)  # which of the two is missing: the run, or its episode
         raise NotFound(f"run {run_id} has no episode for seed {seed}")
     return episode
