@@ -75,8 +75,8 @@ def hops(monkeypatch):
     return counted
 
 
-def dev_run(client, key: str) -> dict:
-    version = client.post(f"{API_PREFIX}/cells/{PICK_PLACE_CELL}/versions", json={"source": PROGRAM}, headers=auth(key))
+def dev_run(client, key: str, source: str = PROGRAM) -> dict:
+    version = client.post(f"{API_PREFIX}/cells/{PICK_PLACE_CELL}/versions", json={"source": source}, headers=auth(key))
     assert version.status_code == 201, version.text
     run = client.post(f"{API_PREFIX}/versions/{version.json()['ref']}/runs", json={"seeds": [51]}, headers=auth(key))
     assert run.status_code == 202, run.text
@@ -111,18 +111,38 @@ def test_what_fails_in_the_thread_commits_nothing(probed, keys, sessions):
         assert session.scalar(select(ApiKey).where(ApiKey.name == "never committed")) is None
 
 
-def test_a_status_read_is_two_statements(probed, keys, sessions):
-    run = dev_run(probed, keys["agent"])
+def statements_of(probed, path: str, key: str):
+    """The response to GET `path` and the SQL statements it ran."""
     statements = []
     engine = probed.app.state.sessions.kw["bind"]
     listener = lambda _conn, _cursor, statement, *_: statements.append(statement)  # noqa: E731
     event.listen(engine, "before_cursor_execute", listener)
     try:
-        response = probed.get(f"{API_PREFIX}/runs/{run['id']}", headers=auth(keys["agent"]))
+        return probed.get(f"{API_PREFIX}{path}", headers=auth(key)), statements
     finally:
         event.remove(engine, "before_cursor_execute", listener)
+
+
+def test_a_status_read_is_two_statements(probed, keys):
+    run = dev_run(probed, keys["agent"])
+    response, statements = statements_of(probed, f"/runs/{run['id']}", keys["agent"])
     assert response.status_code == 200 and response.json()["episodes"][0]["seed"] == 51
     assert len(statements) == 2, statements  # the caller's key and cells; the run with its episodes
+
+
+def test_an_episode_read_is_two_statements(probed, keys):
+    run = dev_run(probed, keys["agent"])
+    response, statements = statements_of(probed, f"/runs/{run['id']}/episodes/51", keys["agent"])
+    assert response.status_code == 200 and response.json()["seed"] == 51
+    assert len(statements) == 2, statements  # the caller's key and cells; the episode with its run and cell
+
+
+def test_a_list_of_runs_is_three_statements_however_long_and_reads_no_trace(probed, keys):
+    made = [dev_run(probed, keys["agent"], f"{PROGRAM}# version {i}\n") for i in range(4)]  # a version each
+    response, statements = statements_of(probed, "/runs", keys["agent"])
+    assert response.status_code == 200 and [r["id"] for r in response.json()] == [r["id"] for r in reversed(made)]
+    assert len(statements) == 3, statements  # the key; the runs with their versions and cells; their episodes
+    assert not [s for s in statements if "episodes.trace" in s or "episodes.output" in s], statements
 
 
 def test_a_response_of_rows_is_read_before_its_session_closes(probed, keys):

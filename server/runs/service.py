@@ -4,7 +4,7 @@ import random
 
 from sqlalchemy import bindparam, select
 from sqlalchemy.exc import IntegrityError
-from sqlalchemy.orm import Session, defer, joinedload, lazyload
+from sqlalchemy.orm import Session, defer, joinedload, lazyload, selectinload
 
 from server.auth.service import Principal, get_in_scope
 from server.catalog import development
@@ -113,13 +113,17 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
 EPISODE_DETAIL = (Episode.trace, Episode.output, Episode.environment, Episode.timing)
 
 
+def _run_views(episodes_loader) -> tuple:
+    """What a run's view reads (visibility.visible_run): its episodes without EPISODE_DETAIL, its version's
+    number (the view's version_ref, not the source) and its cell's feedback flag."""
+    return (episodes_loader(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
+            joinedload(Run.version).load_only(ProgramVersion.number),
+            joinedload(Run.cell).load_only(Cell.dev_feedback))
+
+
 # The two reads an agent polls, built once: building a statement with its loader options took a sixth of
-# a status read's CPU. A run's status reads it in one query, its episodes without EPISODE_DETAIL.
-RUN_SUMMARY = select(Run).where(Run.id == bindparam("run_id")).options(
-    joinedload(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
-    joinedload(Run.version).load_only(ProgramVersion.number),  # the view's version_ref, not the source
-    joinedload(Run.cell).load_only(Cell.dev_feedback),
-)
+# a status read's CPU. A run's status is one query.
+RUN_SUMMARY = select(Run).where(Run.id == bindparam("run_id")).options(*_run_views(joinedload))
 # An episode with its run and the run's cell (task and suite joined with it, for `released`) in one query,
 # not its run's other episodes, which loading a Run otherwise brings in full (Run.episodes, selectin).
 EPISODE_WITH_RUN = select(Episode).where(Episode.run_id == bindparam("run_id"), Episode.seed == bindparam("seed")) \
@@ -136,7 +140,10 @@ def get_run(session: Session, principal: Principal, run_id: int, *, summary: boo
 
 
 def list_runs(session: Session, principal: Principal, cell_id: str | None = None, limit: int = 50) -> list[Run]:
-    query = select(Run).order_by(Run.id.desc()).limit(limit)
+    # A list of runs in two queries (its episodes by selectin), whatever its length: left to the
+    # relationships, 50 runs read every episode's trace and output and each version apart (112 ms of CPU
+    # for 42 runs of three 100-call episodes).
+    query = select(Run).options(*_run_views(selectinload)).order_by(Run.id.desc()).limit(limit)
     if cell_id is not None:
         query = query.where(Run.cell_id == cell_id)
     if not principal.is_admin:
