@@ -145,6 +145,17 @@ def test_a_list_of_runs_is_three_statements_however_long_and_reads_no_trace(prob
     assert not [s for s in statements if "episodes.trace" in s or "episodes.output" in s], statements
 
 
+@pytest.mark.parametrize("who", ["admin", "agent"])
+def test_the_leaderboard_is_a_few_statements_for_the_whole_catalog(probed, keys, who):
+    dev_run(probed, keys["agent"])
+    catalog = probed.get(f"{API_PREFIX}/cells", headers=auth(keys["admin"])).json()
+    assert len(catalog) > 100  # the built-in catalog's hundreds of cells
+    response, statements = statements_of(probed, "/leaderboard", keys[who])
+    assert response.status_code == 200 and len(response.json()["cells"]) == (1 if who == "agent" else len(catalog))
+    # the key; the cells; their runs, the runs' episodes, the version numbers and the agent sessions
+    assert len(statements) <= 6, statements
+
+
 def test_a_response_of_rows_is_read_before_its_session_closes(probed, keys):
     run = dev_run(probed, keys["agent"])
     response = probed.get(f"{API_PREFIX}/probe/runs/{run['id']}", headers=auth(keys["admin"]))

@@ -10,13 +10,14 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, defer, load_only, selectinload
 
 from core.models.agents import AgentSession
 from server.auth.service import Principal
 from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
 from core.models.runs import Run
+from server.runs.service import EPISODE_DETAIL
 from server.runs.visibility import released as sealed_released, shows_dev_success
 
 
@@ -45,9 +46,40 @@ class CellResult:
 
 def cell_results(session: Session, principal: Principal) -> list[CellResult]:
     """Each visible cell's row; development success only where the caller may see it."""
-    cells = session.scalars(select(Cell).order_by(Cell.id))
-    return [_result(session, cell) if shows_dev_success(principal, cell) else _hide_dev_success(_result(session, cell))
-            for cell in cells if principal.can_see(cell.id)]
+    cells = list(session.scalars(_visible(select(Cell), Cell.id, principal).order_by(Cell.id)))
+    facts = _CellFacts.read(session, principal)
+    return [_result(cell, facts) if shows_dev_success(principal, cell) else _hide_dev_success(_result(cell, facts))
+            for cell in cells]
+
+
+def _visible(query, cell_id, principal: Principal):
+    return query if principal.is_admin else query.where(cell_id.in_(principal.cell_ids))
+
+
+@dataclass
+class _CellFacts:
+    """What the rows are made of, for all the caller's cells in four queries, whatever their number (a
+    query or three a cell took 0.8 s of CPU for the built-in catalog's 490 cells): their runs with their
+    episodes' outcomes (not their traces), version numbers and agent sessions' totals (not transcripts)."""
+
+    runs: dict[str, list[Run]]
+    numbers: dict[str, dict[int, int]]  # cell -> version id -> version number
+    agents: dict[str, list[AgentSession]]
+
+    @classmethod
+    def read(cls, session: Session, principal: Principal) -> "_CellFacts":
+        runs, numbers, agents = defaultdict(list), defaultdict(dict), defaultdict(list)
+        episodes = selectinload(Run.episodes).options(*map(defer, EPISODE_DETAIL))
+        for run in session.scalars(_visible(select(Run), Run.cell_id, principal).options(episodes).order_by(Run.id)):
+            runs[run.cell_id].append(run)
+        versions = select(ProgramVersion.cell_id, ProgramVersion.id, ProgramVersion.number)
+        for cell_id, version_id, number in session.execute(_visible(versions, ProgramVersion.cell_id, principal)):
+            numbers[cell_id][version_id] = number
+        totals = load_only(AgentSession.cell_id, AgentSession.output_tokens, AgentSession.started_at,
+                           AgentSession.finished_at)
+        for agent in session.scalars(_visible(select(AgentSession), AgentSession.cell_id, principal).options(totals)):
+            agents[agent.cell_id].append(agent)
+        return cls(runs, numbers, agents)
 
 
 def _hide_dev_success(result: CellResult) -> CellResult:
@@ -56,14 +88,11 @@ def _hide_dev_success(result: CellResult) -> CellResult:
     return result
 
 
-def _result(session: Session, cell: Cell) -> CellResult:
-    runs = list(session.scalars(select(Run).where(Run.cell_id == cell.id).order_by(Run.id)))
-    numbers = dict(session.execute(select(ProgramVersion.id, ProgramVersion.number)
-                                   .where(ProgramVersion.cell_id == cell.id)).all())
+def _result(cell: Cell, facts: _CellFacts) -> CellResult:
+    runs, numbers, agents = facts.runs[cell.id], facts.numbers[cell.id], facts.agents[cell.id]
     sealed = next((r for r in runs if r.kind == "sealed"), None)
     by_version = {numbers[version_id]: tally for version_id, tally in _dev_tallies(runs).items()}
     released = sealed is not None and sealed_released(sealed)
-    agents = list(session.scalars(select(AgentSession).where(AgentSession.cell_id == cell.id)))
     scored = [e for e in sealed.episodes if e.state == "done"] if released else []
     return CellResult(
         cell=cell.id, suite=cell.task.suite_id, task=cell.task_id, axis=cell.axis, arm=cell.arm,
