@@ -17,6 +17,7 @@ from core.models.auth import ApiKey
 from core.models.runs import Run
 from server.app import API_PREFIX, create_app
 from server.auth.service import create_key
+from server.catalog import development
 from server.dependencies import AdminDep, SessionDep, get_session
 from server.errors import Invalid
 from server.routing import OneThreadRoute
@@ -154,6 +155,17 @@ def test_the_leaderboard_is_a_few_statements_for_the_whole_catalog(probed, keys,
     assert response.status_code == 200 and len(response.json()["cells"]) == (1 if who == "agent" else len(catalog))
     # the key; the cells; their runs, the runs' episodes, the version numbers and the agent sessions
     assert len(statements) <= 6, statements
+
+
+def test_the_cell_list_is_a_few_statements_for_the_whole_catalog(probed, keys, monkeypatch):
+    dev_run(probed, keys["agent"])
+    response, statements = statements_of(probed, "/cells", keys["admin"])
+    assert response.status_code == 200 and len(response.json()) > 100
+    assert len(statements) <= 5, statements  # the key; the cells; development episodes, queued, versions
+    mine = next(cell["development"] for cell in response.json() if cell["id"] == PICK_PLACE_CELL)
+    assert (mine["episodes"]["used"], mine["versions"]["used"], mine["queued"]) == (1, 1, 1)
+    monkeypatch.setattr(development, "MAX_NAMED_CELLS", 10)  # counted over every cell instead of those named
+    assert statements_of(probed, "/cells", keys["admin"])[0].json() == response.json()
 
 
 def test_a_response_of_rows_is_read_before_its_session_closes(probed, keys):

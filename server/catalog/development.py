@@ -46,15 +46,29 @@ class Development:
 
 
 def development(session: Session, cell: Cell) -> Development:
-    dev_episodes = (select(func.count(Episode.id)).join(Run, Episode.run_id == Run.id)
-                    .where(Run.cell_id == cell.id, Run.kind == "dev"))
-    versions = session.scalar(select(func.count(ProgramVersion.id)).where(ProgramVersion.cell_id == cell.id))
-    return Development(
-        episodes=Allowance(cell.dev_episode_budget, session.scalar(dev_episodes)),
-        versions=Allowance(cell.dev_version_budget, versions),
-        queued=session.scalar(dev_episodes.where(Episode.state == EpisodeState.QUEUED)),
-        queue_cap=QUEUE_CAP, feedback=cell.dev_feedback,
-    )
+    return developments(session, [cell])[cell.id]
+
+
+MAX_NAMED_CELLS = 500  # a longer list of cells is counted over every cell (one IN list stays short)
+
+
+def developments(session: Session, cells: list[Cell]) -> dict[str, Development]:
+    """Each cell's development state, in three queries however many cells."""
+    named = [cell.id for cell in cells] if len(cells) <= MAX_NAMED_CELLS else None
+
+    def counted(query, cell_id):
+        query = query.group_by(cell_id)
+        return dict(session.execute(query if named is None else query.where(cell_id.in_(named))).all())
+
+    dev_episodes = (select(Run.cell_id, func.count(Episode.id)).join(Run, Episode.run_id == Run.id)
+                    .where(Run.kind == "dev"))
+    used = counted(dev_episodes, Run.cell_id)
+    queued = counted(dev_episodes.where(Episode.state == EpisodeState.QUEUED), Run.cell_id)
+    versions = counted(select(ProgramVersion.cell_id, func.count(ProgramVersion.id)), ProgramVersion.cell_id)
+    return {cell.id: Development(episodes=Allowance(cell.dev_episode_budget, used.get(cell.id, 0)),
+                                 versions=Allowance(cell.dev_version_budget, versions.get(cell.id, 0)),
+                                 queued=queued.get(cell.id, 0), queue_cap=QUEUE_CAP, feedback=cell.dev_feedback)
+            for cell in cells}
 
 
 def lock(session: Session, cell_id: str) -> Cell:

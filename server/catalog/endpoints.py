@@ -25,7 +25,9 @@ def get_task(task_id: str, session: SessionDep, principal: PrincipalDep):
 
 @router.get("/cells", response_model=list[CellOut], responses=errors())
 def list_cells(session: SessionDep, principal: PrincipalDep):
-    return [CellOut.of(c, development.development(session, c)) for c in service.list_cells(session, principal)]
+    cells = service.list_cells(session, principal)
+    states = development.developments(session, cells)
+    return [CellOut.of(cell, states[cell.id]) for cell in cells]
 
 
 @router.get("/cells/{cell_id}", response_model=CellOut, responses=errors(404))
