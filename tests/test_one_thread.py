@@ -161,7 +161,7 @@ def test_the_cell_list_is_a_few_statements_for_the_whole_catalog(probed, keys, m
     dev_run(probed, keys["agent"])
     response, statements = statements_of(probed, "/cells", keys["admin"])
     assert response.status_code == 200 and len(response.json()) > 100
-    assert len(statements) <= 5, statements  # the key; the cells; development episodes, queued, versions
+    assert len(statements) <= 4, statements  # the key; the cells; development episodes (used, queued); versions
     mine = next(cell["development"] for cell in response.json() if cell["id"] == PICK_PLACE_CELL)
     assert (mine["episodes"]["used"], mine["versions"]["used"], mine["queued"]) == (1, 1, 1)
     monkeypatch.setattr(development, "MAX_NAMED_CELLS", 10)  # counted over every cell instead of those named

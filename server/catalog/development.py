@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import func, select, update
+from sqlalchemy import case, func, select, update
 from sqlalchemy.orm import Session
 
 from core.models.catalog import Cell
@@ -53,22 +53,25 @@ MAX_NAMED_CELLS = 500  # a longer list of cells is counted over every cell (one 
 
 
 def developments(session: Session, cells: list[Cell]) -> dict[str, Development]:
-    """Each cell's development state, in three queries however many cells."""
+    """Each cell's development state, in two queries however many cells."""
     named = [cell.id for cell in cells] if len(cells) <= MAX_NAMED_CELLS else None
 
-    def counted(query, cell_id):
+    def counted(query, cell_id) -> dict[str, tuple]:
         query = query.group_by(cell_id)
-        return dict(session.execute(query if named is None else query.where(cell_id.in_(named))).all())
+        rows = session.execute(query if named is None else query.where(cell_id.in_(named)))
+        return {row[0]: tuple(row[1:]) for row in rows}
 
-    dev_episodes = (select(Run.cell_id, func.count(Episode.id)).join(Run, Episode.run_id == Run.id)
-                    .where(Run.kind == "dev"))
-    used = counted(dev_episodes, Run.cell_id)
-    queued = counted(dev_episodes.where(Episode.state == EpisodeState.QUEUED), Run.cell_id)
+    queued = func.sum(case((Episode.state == EpisodeState.QUEUED, 1), else_=0))
+    episodes = counted(select(Run.cell_id, func.count(Episode.id), queued).join(Run, Episode.run_id == Run.id)
+                       .where(Run.kind == "dev"), Run.cell_id)
     versions = counted(select(ProgramVersion.cell_id, func.count(ProgramVersion.id)), ProgramVersion.cell_id)
-    return {cell.id: Development(episodes=Allowance(cell.dev_episode_budget, used.get(cell.id, 0)),
-                                 versions=Allowance(cell.dev_version_budget, versions.get(cell.id, 0)),
-                                 queued=queued.get(cell.id, 0), queue_cap=QUEUE_CAP, feedback=cell.dev_feedback)
-            for cell in cells}
+    states = {}
+    for cell in cells:
+        (used, waiting), (made,) = episodes.get(cell.id, (0, 0)), versions.get(cell.id, (0,))
+        states[cell.id] = Development(episodes=Allowance(cell.dev_episode_budget, used),
+                                      versions=Allowance(cell.dev_version_budget, made), queued=waiting,
+                                      queue_cap=QUEUE_CAP, feedback=cell.dev_feedback)
+    return states
 
 
 def lock(session: Session, cell_id: str) -> Cell:
