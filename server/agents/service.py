@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.agents.loop import DEFAULT_LIMITS, Outcome
 from core.models.agents import AgentSession
 from core.models.auth import ApiKey
-from server.auth.service import Principal, create_key, get_in_scope
+from server.auth.service import Principal, create_key, get_in_scope, scoped
 from server.catalog.service import get_cell
 from core.database import transaction, utcnow
 from server.errors import Conflict, Invalid
@@ -53,9 +53,7 @@ def list_sessions(session: Session, principal: Principal, cell_id: str | None = 
     query = select(AgentSession).order_by(AgentSession.id.desc())
     if cell_id:
         query = query.where(AgentSession.cell_id == cell_id)
-    if not principal.is_admin:
-        query = query.where(AgentSession.cell_id.in_(principal.cell_ids))
-    return list(session.scalars(query))
+    return list(session.scalars(scoped(query, AgentSession.cell_id, principal)))
 
 
 def request_stop(session: Session, principal: Principal, session_id: int) -> AgentSession:

@@ -34,6 +34,11 @@ class Principal:
         return self.is_admin or cell_id in self.cell_ids
 
 
+def scoped(query, cell_id, principal: Principal):
+    """`query` narrowed to the principal's cells by its `cell_id` column; an admin's is not narrowed."""
+    return query if principal.is_admin else query.where(cell_id.in_(principal.cell_ids))
+
+
 def get_in_scope(session: Session, principal: Principal, model, row_id: int, noun: str):
     """A row of a cell (`model` has a `cell_id`) by id. One outside the principal's cells is a 404 like
     one that does not exist, so an agent cannot tell another cell's rows from missing ones."""

@@ -3,7 +3,7 @@ from __future__ import annotations
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
-from server.auth.service import Principal
+from server.auth.service import Principal, scoped
 from server.catalog import builtin
 from core.models.catalog import Cell, Suite, Task
 from core.models.runs import Worker
@@ -53,10 +53,7 @@ def get_task(session: Session, task_id: str, principal: Principal | None = None)
 
 
 def list_cells(session: Session, principal: Principal) -> list[Cell]:
-    query = select(Cell).order_by(Cell.id)
-    if not principal.is_admin:
-        query = query.where(Cell.id.in_(principal.cell_ids))
-    return list(session.scalars(query))
+    return list(session.scalars(scoped(select(Cell), Cell.id, principal).order_by(Cell.id)))
 
 
 def get_cell(session: Session, principal: Principal, cell_id: str) -> Cell:

@@ -10,14 +10,15 @@ from collections import defaultdict
 from dataclasses import asdict, dataclass
 
 from sqlalchemy import select
-from sqlalchemy.orm import Session, defer, load_only, selectinload
+from sqlalchemy.orm import Session, load_only
 
 from core.models.agents import AgentSession
-from server.auth.service import Principal
+from server.auth.service import Principal, scoped
+from server.catalog.service import list_cells
 from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
 from core.models.runs import Run
-from server.runs.service import EPISODE_DETAIL
+from server.runs.service import summarized_episodes
 from server.runs.visibility import released as sealed_released, shows_dev_success
 
 
@@ -46,14 +47,10 @@ class CellResult:
 
 def cell_results(session: Session, principal: Principal) -> list[CellResult]:
     """Each visible cell's row; development success only where the caller may see it."""
-    cells = list(session.scalars(_visible(select(Cell), Cell.id, principal).order_by(Cell.id)))
+    cells = list_cells(session, principal)
     facts = _CellFacts.read(session, principal)
     return [_result(cell, facts) if shows_dev_success(principal, cell) else _hide_dev_success(_result(cell, facts))
             for cell in cells]
-
-
-def _visible(query, cell_id, principal: Principal):
-    return query if principal.is_admin else query.where(cell_id.in_(principal.cell_ids))
 
 
 @dataclass
@@ -69,15 +66,15 @@ class _CellFacts:
     @classmethod
     def read(cls, session: Session, principal: Principal) -> "_CellFacts":
         runs, numbers, agents = defaultdict(list), defaultdict(dict), defaultdict(list)
-        episodes = selectinload(Run.episodes).options(*map(defer, EPISODE_DETAIL))
-        for run in session.scalars(_visible(select(Run), Run.cell_id, principal).options(episodes).order_by(Run.id)):
+        runs_in_scope = scoped(select(Run), Run.cell_id, principal).options(summarized_episodes()).order_by(Run.id)
+        for run in session.scalars(runs_in_scope):
             runs[run.cell_id].append(run)
         versions = select(ProgramVersion.cell_id, ProgramVersion.id, ProgramVersion.number)
-        for cell_id, version_id, number in session.execute(_visible(versions, ProgramVersion.cell_id, principal)):
+        for cell_id, version_id, number in session.execute(scoped(versions, ProgramVersion.cell_id, principal)):
             numbers[cell_id][version_id] = number
         totals = load_only(AgentSession.cell_id, AgentSession.output_tokens, AgentSession.started_at,
                            AgentSession.finished_at)
-        for agent in session.scalars(_visible(select(AgentSession), AgentSession.cell_id, principal).options(totals)):
+        for agent in session.scalars(scoped(select(AgentSession), AgentSession.cell_id, principal).options(totals)):
             agents[agent.cell_id].append(agent)
         return cls(runs, numbers, agents)
 

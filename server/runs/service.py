@@ -6,7 +6,7 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, defer, joinedload, lazyload, selectinload
 
-from server.auth.service import Principal, get_in_scope
+from server.auth.service import Principal, get_in_scope, scoped
 from server.catalog import development
 from core.models.catalog import Cell
 from core.models.programs import ProgramVersion
@@ -113,10 +113,15 @@ def create_sealed_run(session: Session, principal: Principal, cell_id: str) -> R
 EPISODE_DETAIL = (Episode.trace, Episode.output, Episode.environment, Episode.timing)
 
 
+def summarized_episodes(loader=selectinload):
+    """A run's episodes loaded by `loader` without EPISODE_DETAIL: what its view and the leaderboard read."""
+    return loader(Run.episodes).options(*map(defer, EPISODE_DETAIL))
+
+
 def _run_views(episodes_loader) -> tuple:
-    """What a run's view reads (visibility.visible_run): its episodes without EPISODE_DETAIL, its version's
-    number (the view's version_ref, not the source) and its cell's feedback flag."""
-    return (episodes_loader(Run.episodes).options(*map(defer, EPISODE_DETAIL)),
+    """What a run's view reads (visibility.visible_run): its episodes' summaries, its version's number (the
+    view's version_ref, not the source) and its cell's feedback flag."""
+    return (summarized_episodes(episodes_loader),
             joinedload(Run.version).load_only(ProgramVersion.number),
             joinedload(Run.cell).load_only(Cell.dev_feedback))
 
@@ -146,9 +151,7 @@ def list_runs(session: Session, principal: Principal, cell_id: str | None = None
     query = select(Run).options(*_run_views(selectinload)).order_by(Run.id.desc()).limit(limit)
     if cell_id is not None:
         query = query.where(Run.cell_id == cell_id)
-    if not principal.is_admin:
-        query = query.where(Run.cell_id.in_(principal.cell_ids))
-    return list(session.scalars(query))
+    return list(session.scalars(scoped(query, Run.cell_id, principal)))
 
 
 def get_episode(session: Session, principal: Principal, run_id: int, seed: int) -> Episode:
